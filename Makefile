@@ -13,7 +13,7 @@ demo: setup
 	@echo "      outputs/demo/segmentation/*.png, outputs/demo/recording.rrd (rerun), map.pt"
 
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: setup
 	$(BIN)/ruff check ffframework plugins tests

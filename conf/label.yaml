@@ -23,9 +23,10 @@ export: true          # write mesh.ply / points.ply with the new labels
 chunk: 65536
 
 web:                  # ui=web (docs/ui.md); overlays show the semantic head
-  host: 127.0.0.1       # anything but loopback requires the access token printed at start
+  host: 127.0.0.1       # bind address (0.0.0.0: every interface)
   port: 8765            # 0 picks a free port
-  token: null           # null: generated when not bound to loopback
+  allowed_hosts: []     # further names the page is opened by (Host check), e.g. [robot.local]
+  token_file: null      # file holding the access token; else $FFUSION_WEB_TOKEN, else generated
   overlay_width: 160    # overlays are rendered at this width
   keep_open_s: -1       # serve this many seconds (-1: until Ctrl-C)
 

@@ -19,6 +19,9 @@ clicks: dataset       # dataset: the dataset's own clicks (synthetic scenes: one
 ui: none              # live click UI (none | web); settings in `web` below
 resume: null          # map.pt of an earlier run to continue
 save_map: true        # write map.pt
+checkpoint:           # map.pt and trajectory.txt while the run goes on (resume= continues)
+  every_s: 60           # at least this often, seconds (0: no time trigger)
+  every_keyframes: 10   # and after every n-th new keyframe (0: no keyframe trigger)
 max_frames: null      # stop after this frame index (null: the whole dataset)
 threads: null         # torch threads in lockstep mode (null: torch's default)
 progress: true        # rich progress bar
@@ -67,9 +70,10 @@ segmentation:         # after the run, with clicks: segment ~5% of the labelled 
   min_frames: 3
 
 web:                  # ui=web (docs/ui.md)
-  host: 127.0.0.1       # anything but loopback requires the access token printed at start
+  host: 127.0.0.1       # bind address (0.0.0.0: every interface)
   port: 8765            # 0 picks a free port
-  token: null           # null: generated when not bound to loopback
+  allowed_hosts: []     # further names the page is opened by (Host check), e.g. [robot.local]
+  token_file: null      # file holding the access token; else $FFUSION_WEB_TOKEN, else generated
   head: ${segmentation.head}  # label head of the overlays
   overlay_width: 160    # overlays are rendered at this width
   frame_delay_s: 0.0    # lockstep: pause after each frame so a person can click

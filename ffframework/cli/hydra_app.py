@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import functools
+import importlib
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from ffframework.plugins import registry
 from ffframework.plugins.spec import GROUPS
@@ -38,6 +41,45 @@ def validate_group_overrides(overrides: Sequence[str]) -> None:
                 registry.get(key, name)
 
 
+def one_line_errors(name: str, task: Callable[[Any], Any]) -> Callable[[Any], Any]:
+    """``task`` with a bad map file reported as one line (``ffusion NAME: ...``), exit 1.
+
+    A :class:`ffframework.slam.persistence.MapFormatError` (an unreadable, corrupt or
+    crafted map) is the user's input, not a bug: no traceback.
+    """
+
+    @functools.wraps(task)
+    def wrapped(cfg: Any) -> Any:
+        try:
+            return task(cfg)
+        except Exception as exc:
+            persistence = sys.modules.get("ffframework.slam.persistence")
+            if persistence is not None and isinstance(exc, persistence.MapFormatError):
+                raise SystemExit(f"ffusion {name}: {exc}") from exc
+            raise
+
+    return wrapped
+
+
+def run_preflights(overrides: Sequence[str]) -> None:
+    """Call the ``preflight`` of every option selected by a plain ``group=name`` override.
+
+    Not when the command only prints (``--cfg``, ``--help``, ``--info``).
+    """
+    if any(a.split("=")[0] in ("--cfg", "-c", "--help", "-h", "--info", "-i") for a in overrides):
+        return
+    for ov in overrides:
+        key, _, value = ov.partition("=")
+        key = key.lstrip("+~")
+        if ov.startswith("-") or key not in GROUPS or not _SIMPLE_VALUE.match(value):
+            continue
+        for opt in value.split(","):
+            spec = registry.get(key, opt).spec if opt != "null" else None
+            if spec is not None and spec.preflight:
+                module, func = spec.preflight.split(":")
+                getattr(importlib.import_module(module), func)(list(overrides))
+
+
 def run_hydra_command(name: str, config_name: str, target: str, args: Sequence[str]) -> int:
     """Run ``ffusion NAME args...`` through ``hydra.main`` with primary config ``config_name``."""
     try:
@@ -45,12 +87,24 @@ def run_hydra_command(name: str, config_name: str, target: str, args: Sequence[s
     except registry.PluginError as exc:
         print(f"ffusion {name}: {exc}", file=sys.stderr)
         return 2
+    from ffframework.ui.launch import check_web_overrides
+
+    try:  # before Hydra writes the overrides into the output directory
+        check_web_overrides(args)
+    except ValueError as exc:
+        print(f"ffusion {name}: {exc}", file=sys.stderr)
+        return 2
+    try:  # options that need hardware check it before anything is written
+        run_preflights(args)
+    except Exception as exc:  # noqa: BLE001 - the option's own one-line message
+        print(f"ffusion {name}: {exc}", file=sys.stderr)
+        return 1
     import hydra
 
     from ffframework.cli.main import _load
 
     registry.register_configstore()
-    task = _load(target)
+    task = one_line_errors(name, _load(target))
     argv0 = sys.argv
     sys.argv = [f"ffusion {name}", *args]
     try:

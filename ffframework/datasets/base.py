@@ -13,6 +13,11 @@ way for every layout:
 4. loads frames through open3d, decodes depth (``scale`` or a named decoder),
    drops invalid values and far depths, resizes (intrinsics scaled to match) and
    attaches optional label images.
+
+A frame that cannot be used (a colour or depth image that does not decode
+completely, or no valid depth at all) raises :class:`BadFrameError` when it is
+loaded. The online loop skips such frames (``on_bad_frame=skip``, the default: a
+warning naming the file, counted as ``frames_skipped``) or stops (``error``).
 """
 
 from __future__ import annotations
@@ -33,6 +38,40 @@ from ffframework.datasets import io as dio
 from ffframework.interfaces import Frame, Intrinsics, RGBDDataset
 
 _RIGID_ATOL = 1e-3
+
+#: Values of ``on_bad_frame``.
+BAD_FRAME_POLICIES = ("skip", "error")
+#: Frames tried at build time to find one that decodes (``on_bad_frame=skip``).
+_BUILD_PROBE_FRAMES = 10
+
+
+class BadFrameError(ValueError):
+    """A frame that cannot be used: an image that does not decode completely, or no valid depth.
+
+    Any dataset may raise it from ``load_frame``; the online loop then skips the frame
+    or stops, as the dataset's ``on_bad_frame`` says.
+
+    Attributes:
+        index: Position of the frame in the dataset as configured (``Frame.index``).
+        frame_id: The frame's id in the dataset's own numbering, or None.
+        path: The offending file, or None.
+        reason: What is wrong, one sentence.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        index: int,
+        frame_id: int | None = None,
+        path: Path | str | None = None,
+        reason: str = "",
+    ) -> None:
+        super().__init__(message)
+        self.index = int(index)
+        self.frame_id = frame_id
+        self.path = None if path is None else str(path)
+        self.reason = reason or message
 
 
 @dataclass
@@ -137,6 +176,9 @@ class FrameListDataset(RGBDDataset):
         intrinsics: ``[fx, fy, cx, cy]`` override (calibration-file convention).
         camera: Intrinsics preset name, used when the dataset ships none.
         on_bad_pose: ``error`` or ``skip``.
+        on_bad_frame: ``skip`` (default) or ``error``: what the online loop does with a
+            frame whose colour or depth image does not decode completely, or whose
+            depth has no valid value (:class:`BadFrameError`).
     """
 
     name = "dataset"
@@ -165,6 +207,7 @@ class FrameListDataset(RGBDDataset):
         intrinsics: Sequence[float] | None = None,
         camera: str | None = None,
         on_bad_pose: str = "error",
+        on_bad_frame: str = "skip",
     ) -> None:
         self._check_options(
             stride,
@@ -177,6 +220,11 @@ class FrameListDataset(RGBDDataset):
             fps,
             on_bad_pose,
         )
+        if on_bad_frame not in BAD_FRAME_POLICIES:
+            raise ValueError(
+                f"{self.name}: dataset.on_bad_frame must be 'skip' or 'error', got {on_bad_frame!r}"
+            )
+        self.on_bad_frame = on_bad_frame
         self.root = resolve_dir(path, self.name)
         self.depth_scale = float(depth_scale)
         self.depth_decoder = depth_decoder
@@ -220,7 +268,33 @@ class FrameListDataset(RGBDDataset):
             self.intrinsics = native
         self.labels_dir, self.label_pattern = self._resolve_labels(labels, label_pattern)
         self._class_names = self._read_class_names()
-        self.load_frame(0)  # decode one frame now: a wrong depth scale/decoder fails at build time
+        self._probe_first_frame()  # a wrong depth scale/decoder fails at build time
+
+    def _probe_first_frame(self) -> None:
+        """Decode the first frame (with ``on_bad_frame=skip``: the first of a few that decodes).
+
+        Raises:
+            BadFrameError: The first frame is bad (``error``), or every probed frame is.
+        """
+        n = 1 if self.on_bad_frame == "error" else min(len(self.records), _BUILD_PROBE_FRAMES)
+        first: BadFrameError | None = None
+        for i in range(n):
+            try:
+                self.load_frame(i)
+                return
+            except BadFrameError as exc:
+                first = first or exc
+        assert first is not None
+        if n > 1:
+            raise BadFrameError(
+                f"{first} (and the first {n} frames are all unusable, so this is not one bad "
+                "frame)",
+                index=first.index,
+                frame_id=first.frame_id,
+                path=first.path,
+                reason=first.reason,
+            ) from first
+        raise first
 
     # ------------------------------------------------------------------ layout hooks
 
@@ -425,11 +499,31 @@ class FrameListDataset(RGBDDataset):
             return None
         return torch.from_numpy(np.stack([r.pose for r in self.records]))
 
-    def load_frame(self, index: int) -> Frame:
-        """Read, check, decode and resize frame ``index``."""
+    def bad_frame(self, index: int, path: Path | None, reason: str) -> BadFrameError:
+        """A :class:`BadFrameError` for frame ``index`` naming ``path`` and ``reason``."""
         rec = self.records[index]
-        colour = dio.read_colour(rec.colour)
-        raw = dio.read_depth_raw(rec.depth)
+        where = f"{path}: " if path is not None else ""
+        return BadFrameError(
+            f"{self.name}: frame {rec.id} (position {index}): {where}{reason}",
+            index=index,
+            frame_id=rec.id,
+            path=path,
+            reason=reason,
+        )
+
+    def load_frame(self, index: int) -> Frame:
+        """Read, check, decode and resize frame ``index``.
+
+        Raises:
+            BadFrameError: The colour or depth image does not decode completely, or the
+                depth has no valid value.
+        """
+        rec = self.records[index]
+        try:
+            colour = dio.read_colour(rec.colour)
+            raw = dio.read_depth_raw(rec.depth)
+        except dio.IncompleteImageError as exc:
+            raise self.bad_frame(index, exc.path, exc.reason) from exc
         h, w = raw.shape
         if colour.shape[:2] != (h, w):
             self._colour_size_problem(rec, (colour.shape[1], colour.shape[0]), (w, h))
@@ -442,12 +536,16 @@ class FrameListDataset(RGBDDataset):
             self.depth_min,
         )
         if not (depth > 0).any():
-            raise ValueError(
+            raise BadFrameError(
                 f"{self.name}: depth image {rec.depth} has no valid depth (all values are 0, "
                 "invalid or "
                 f"beyond depth_trunc after decoding with {self._decoder_text()}): check "
                 "dataset.depth_scale "
-                "/ dataset.depth_decoder"
+                "/ dataset.depth_decoder",
+                index=index,
+                frame_id=rec.id,
+                path=rec.depth,
+                reason="no valid depth",
             )
         nat = self.native_intrinsics
         if (nat.width, nat.height) != (w, h):
@@ -500,7 +598,17 @@ class FrameListDataset(RGBDDataset):
         path = self.labels_dir / self.label_pattern.format(id=rec.id)
         if not path.is_file():  # sparse annotation: only some frames are labelled
             return None
-        return self.read_index_image(path, native_size, "label")
+        try:
+            return self.read_index_image(path, native_size, "label")
+        except dio.IncompleteImageError as exc:  # the frame is still usable, just not scored
+            import warnings
+
+            warnings.warn(
+                f"{self.name}: frame {rec.id}: {exc}; the frame is used without labels",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return None
 
     def _decoder_text(self) -> str:
         if self.depth_decoder == "scale":

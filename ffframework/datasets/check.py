@@ -7,6 +7,11 @@ and compares two frames: their depth back-projected and moved by their poses mus
 describe the same surfaces. A small median nearest-neighbour distance means the
 depth scale, intrinsics and pose direction are right; if the poses inverted fit
 better, the files hold world-to-camera poses.
+
+It also decodes every frame (:func:`scan_frames`; ``--no-scan`` skips this) and lists
+each one a run would skip: a colour or depth image that does not decode completely
+(truncated or corrupt, checked by a full Pillow decode) or a depth image without a
+valid value. The exit status is 1 when it finds any (or the dataset does not load).
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from typing import Any
 import numpy as np
 
 from ffframework.interfaces import Frame, RGBDDataset
+
+__all__ = ["pair_agreement", "scan_frames", "summary", "verdict", "main"]
 
 
 def _world_points(frame: Frame, invert: bool) -> np.ndarray:
@@ -49,9 +56,60 @@ def pair_agreement(a: Frame, b: Frame, subsample: int = 4) -> dict[str, float]:
     return out
 
 
-def summary(ds: RGBDDataset, pair: tuple[int, int] | None = None) -> dict[str, Any]:
-    """Facts about ``ds`` and, with poses, the agreement of frames ``pair`` (default 0 and 10)."""
-    f0 = ds[0]
+def scan_frames(ds: RGBDDataset, thorough: bool = True) -> list[dict[str, Any]]:
+    """Every frame of ``ds`` that a run would skip, without running SLAM.
+
+    Args:
+        ds: The dataset.
+        thorough: Also decode every colour and depth file completely with Pillow (finds
+            corrupt data inside a file that ends properly), when the dataset lists its files.
+
+    Returns:
+        ``{"frame", "id", "file", "reason"}`` per bad frame, in frame order.
+    """
+    from ffframework.datasets import io as dio
+    from ffframework.datasets.base import BadFrameError
+
+    records = getattr(ds, "records", None)
+    bad: list[dict[str, Any]] = []
+    for i in range(len(ds)):
+        found = None
+        if thorough and records is not None:
+            rec = records[i]
+            for path in (rec.colour, rec.depth):
+                reason = dio.image_problem(path, thorough=True)
+                if reason is not None:
+                    found = {"frame": i, "id": rec.id, "file": str(path), "reason": reason}
+                    break
+        if found is None:
+            try:
+                ds[i]
+            except BadFrameError as exc:
+                found = {"frame": i, "id": exc.frame_id, "file": exc.path, "reason": exc.reason}
+        if found is not None:
+            bad.append(found)
+    return bad
+
+
+def summary(
+    ds: RGBDDataset, pair: tuple[int, int] | None = None, bad: Sequence[int] = ()
+) -> dict[str, Any]:
+    """Facts about ``ds`` and, with poses, the agreement of frames ``pair``.
+
+    Args:
+        ds: The dataset.
+        pair: Frames to compare; default the first usable frame and the one 10 later.
+        bad: Frames to leave out (:func:`scan_frames`); the facts come from the first other.
+
+    Raises:
+        ValueError: Every frame is bad, or a frame of ``pair`` is.
+    """
+    bad_set = set(bad)
+    good = [i for i in range(len(ds)) if i not in bad_set]
+    if not good:
+        raise ValueError(f"none of the {len(ds)} frames of {ds!r} can be used")
+    first = good[0]
+    f0 = ds[first]
     valid = f0.depth > 0
     info: dict[str, Any] = {
         "dataset": repr(ds),
@@ -64,8 +122,16 @@ def summary(ds: RGBDDataset, pair: tuple[int, int] | None = None) -> dict[str, A
         "labels": f0.labels is not None,
         "class_names": dict(ds.class_names) if ds.class_names else None,
     }
-    if f0.pose_gt is not None and len(ds) > 1:
-        i, j = pair if pair is not None else (0, min(10, len(ds) - 1))
+    if first:
+        info["first_usable_frame"] = first
+    if f0.pose_gt is not None and len(good) > 1:
+        if pair is None:
+            later = [g for g in good if g <= first + 10]
+            i, j = first, later[-1] if len(later) > 1 else good[1]
+        else:
+            i, j = pair
+            if bad_set & {i, j}:
+                raise ValueError(f"--pair {i} {j}: frame {sorted(bad_set & {i, j})} is bad")
         info["pair"] = (i, j)
         info.update(pair_agreement(ds[i], ds[j]))
     return info
@@ -105,6 +171,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("path", help="dataset folder")
     parser.add_argument("overrides", nargs="*", help="dataset options as key=value (YAML values)")
     parser.add_argument("--pair", type=int, nargs=2, metavar=("I", "J"), help="frames to compare")
+    parser.add_argument(
+        "--no-scan", action="store_true", help="do not decode every frame to list the bad ones"
+    )
     ns = parser.parse_args(argv)
     overrides: dict[str, Any] = {"path": ns.path}
     for ov in ns.overrides:
@@ -115,8 +184,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from hydra.errors import InstantiationException
 
     try:
+        if "on_bad_frame" in registry.config_for("dataset", ns.option):
+            overrides.setdefault("on_bad_frame", "skip")  # build even when frame 0 is bad
         ds = registry.build_by_name("dataset", ns.option, overrides)
-        info = summary(ds, tuple(ns.pair) if ns.pair else None)
+        bad = [] if ns.no_scan else scan_frames(ds)
+        info = summary(ds, tuple(ns.pair) if ns.pair else None, [b["frame"] for b in bad])
     except InstantiationException as exc:  # the reader's own error, wrapped by Hydra
         cause = exc.__cause__ or exc
         print(f"error: {cause}", file=sys.stderr)
@@ -126,7 +198,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     for k, v in info.items():
         print(f"{k}: {v}")
+    if not ns.no_scan:
+        print(f"bad_frames: {len(bad)} of {len(ds)}")
+        for b in bad:
+            print(f"  frame {b['frame']} (id {b['id']}): {b['file']}: {b['reason']}")
     print(f"verdict: {verdict(info)}")
+    if bad:
+        print(
+            f"verdict: {len(bad)} frames cannot be used; `ffusion run` skips them "
+            "(dataset.on_bad_frame=skip, the default) or stops at the first "
+            "(dataset.on_bad_frame=error)"
+        )
+        return 1
     return 0
 
 

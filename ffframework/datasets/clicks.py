@@ -10,10 +10,49 @@ from __future__ import annotations
 
 import json
 import math
+import unicodedata
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+#: Longest class name accepted (characters).
+MAX_CLASS_NAME_LENGTH = 64
+
+# Bidirectional embedding, override and isolate controls: they make a name display
+# differently from what it is.
+_BIDI_CONTROLS = frozenset("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
+
+
+def class_name_problem(name: object) -> str | None:
+    """Why ``name`` cannot be a class name, or None when it can.
+
+    Any Unicode text works (``Stuhl-ä``, ``椅子``, spaces inside) except an empty or
+    blank name, one longer than :data:`MAX_CLASS_NAME_LENGTH` characters, and one
+    holding control characters (newline, tab, NUL, ...), line or paragraph
+    separators, lone surrogates or bidirectional override characters.
+
+    Args:
+        name: The class name as given (leading and trailing spaces are not a problem,
+            other whitespace such as a newline is, wherever it is).
+
+    Returns:
+        A message naming the problem, or None.
+    """
+    if not isinstance(name, str):
+        return f"class name must be a string, got {type(name).__name__}"
+    stripped = name.strip()
+    if not stripped:
+        return "class name must not be empty"
+    if len(stripped) > MAX_CLASS_NAME_LENGTH:
+        return f"class name must be at most {MAX_CLASS_NAME_LENGTH} characters, got {len(stripped)}"
+    for ch in name:  # also outer ones: names from files are used unstripped
+        if unicodedata.category(ch) in ("Cc", "Cs", "Zl", "Zp") or ch in _BIDI_CONTROLS:
+            return (
+                f"class name {name!r} contains the control character U+{ord(ch):04X}; "
+                "use printable characters only"
+            )
+    return None
 
 
 @dataclass(frozen=True)
@@ -67,6 +106,9 @@ def _parse(entry: Any, where: str) -> Click:
     cls = entry["class"]
     if not isinstance(cls, str) or not cls.strip():
         raise ValueError(f"{where}: click {entry!r}: class must be a non-empty string")
+    problem = class_name_problem(cls)
+    if problem is not None:
+        raise ValueError(f"{where}: click {entry!r}: {problem}")
     return Click(frame, u, v, cls)
 
 
@@ -80,7 +122,10 @@ def load_clicks(path: str | Path) -> list[Click]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"missing click file {path}")
-    text = path.read_text()
+    try:
+        text = path.read_text(encoding="utf-8")  # class names may be any Unicode text
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: a click file must be UTF-8 text: {exc}") from exc
     try:
         if path.suffix.lower() == ".json":
             data = json.loads(text)
@@ -108,5 +153,5 @@ def save_clicks(path: str | Path, clicks: Iterable[Click]) -> Path:
         text = yaml.safe_dump(rows, sort_keys=False)
     else:
         text = json.dumps(rows, indent=2) + "\n"
-    path.write_text(text)
+    path.write_text(text, encoding="utf-8")
     return path

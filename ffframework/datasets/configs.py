@@ -51,6 +51,10 @@ class DatasetConfig:
         camera: Name of an intrinsics preset (see ``ffframework.datasets.cameras.PRESETS``).
         on_bad_pose: ``error`` (default) or ``skip``: what to do with frames whose pose is
             missing a rigid transform (e.g. ScanNet's ``-inf`` poses when tracking was lost).
+        on_bad_frame: ``skip`` (default) or ``error``: what a run does with a frame whose
+            colour or depth image does not decode completely (truncated or corrupt file) or
+            whose depth has no valid value. ``skip`` warns naming the file and counts the
+            frame in ``metrics.json`` (``frames_skipped``); ``error`` stops the run.
     """
 
     _target_: str = ""
@@ -72,6 +76,7 @@ class DatasetConfig:
     intrinsics: list[float] | None = None
     camera: str | None = None
     on_bad_pose: str = "error"
+    on_bad_frame: str = "skip"
 
 
 @dataclass
@@ -200,3 +205,98 @@ class SyntheticConfig(ThreeDMatchConfig):
     _target_: str = "ffframework.datasets.synthetic_dataset.SyntheticDataset"
     invalid_depth: list[int] = field(default_factory=list)
     generator: GeneratorConfig = field(default_factory=GeneratorConfig)
+
+
+@dataclass
+class RosbagConfig(DatasetConfig):
+    """A ROS 1 ``.bag`` or ROS 2 (``.db3`` / ``.mcap``) recording, read with ``rosbags``.
+
+    Attributes:
+        path: ``.bag`` file, ROS 2 bag folder, or a ``.db3`` / ``.mcap`` file in one.
+        rgb_topic: Colour ``sensor_msgs/Image`` topic (null: the bag's only non-depth one).
+        depth_topic: Depth ``sensor_msgs/Image`` topic, registered to colour (null: the
+            only one with ``depth`` in its name).
+        info_topic: ``sensor_msgs/CameraInfo`` topic (null: the one beside ``rgb_topic``).
+        pose_topic: Optional ground truth: ``geometry_msgs/PoseStamped``,
+            ``geometry_msgs/TransformStamped`` or ``tf2_msgs/TFMessage`` (``/tf``).
+        pose_frame: ``child_frame_id`` of the camera's optical frame on TF topics.
+        world_frame: ``header.frame_id`` of those transforms (null: any).
+        max_dt: Largest colour-depth stamp difference (s) for a pair.
+        pose_max_dt: Largest frame-pose stamp difference (s).
+        require_pose: With a pose topic, keep only frames that have a pose.
+    """
+
+    _target_: str = "ffframework.datasets.rosbag.RosbagDataset"
+    rgb_topic: str | None = None
+    depth_topic: str | None = None
+    info_topic: str | None = None
+    pose_topic: str | None = None
+    pose_frame: str | None = None
+    world_frame: str | None = None
+    max_dt: float = 0.02
+    pose_max_dt: float = 0.02
+    require_pose: bool = True
+
+
+@dataclass
+class RSBagConfig:
+    """A RealSense ``.bag`` recording (``realsense-viewer``, ``dataset=realsense record=...``).
+
+    Attributes:
+        path: The ``.bag`` file (``.db3`` with ``backend=pyrealsense2`` 2.57 or newer).
+        backend: ``auto`` (``pyrealsense2`` when installed, else open3d's ``RSBagReader``,
+            which skips frames it cannot pair), ``pyrealsense2`` or ``open3d``.
+        max_frames: Keep at most this many frames.
+        stride: Keep every ``stride``-th frame.
+        first_frame: First frame position used (0-based).
+        last_frame: Last frame position used (inclusive), or the end.
+        depth_trunc: Depths beyond this many metres become invalid.
+        depth_min: Depths below this many metres become invalid.
+        resize: ``[W, H]`` output size (intrinsics scaled), or null.
+        intrinsics: ``[fx, fy, cx, cy]`` override (calibration-file convention).
+    """
+
+    _target_: str = "ffframework.datasets.realsense.RSBagDataset"
+    path: str | None = None
+    backend: str = "auto"
+    max_frames: int | None = None
+    stride: int = 1
+    first_frame: int = 0
+    last_frame: int | None = None
+    depth_trunc: float | None = None
+    depth_min: float = 0.0
+    resize: list[int] | None = None
+    intrinsics: list[float] | None = None
+
+
+@dataclass
+class RealSenseConfig:
+    """A live Intel RealSense camera (D400 / L500), depth aligned to colour.
+
+    Attributes:
+        serial: Serial number of the camera to open (null: the first one found).
+        width: Stream width.
+        height: Stream height.
+        fps: Stream frame rate.
+        backend: ``auto`` (``pyrealsense2`` when installed, else open3d's
+            ``RealSenseSensor``), ``pyrealsense2`` or ``open3d``.
+        record: Also record the stream to this ``.bag`` file, or null.
+        max_frames: Stop after this many frames (null: until Ctrl-C).
+        depth_trunc: Depths beyond this many metres become invalid.
+        depth_min: Depths below this many metres become invalid.
+        resize: ``[W, H]`` output size (intrinsics scaled), or null.
+        timeout_s: Seconds to wait for a frame before failing.
+    """
+
+    _target_: str = "ffframework.datasets.realsense.RealSenseDataset"
+    serial: str | None = None
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+    backend: str = "auto"
+    record: str | None = None
+    max_frames: int | None = None
+    depth_trunc: float | None = None
+    depth_min: float = 0.0
+    resize: list[int] | None = None
+    timeout_s: float = 5.0

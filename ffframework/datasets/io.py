@@ -4,6 +4,12 @@ Images are read with ``open3d.io.read_image`` and written with
 ``open3d.io.write_image``. :func:`png_header` reads a PNG's size and bit depth from
 its ``IHDR`` chunk without decoding it, so a reader can check every frame when it
 is built (fail early) at a negligible cost.
+
+open3d decodes a truncated PNG or JPEG into an image with black (or grey) rows and
+only prints a warning, so every read first checks that the file is complete
+(:func:`image_problem`: the PNG ``IEND`` chunk or the JPEG end-of-image marker at the
+end of the file; a file without it is decoded by Pillow, which raises on truncated
+data) and raises :class:`IncompleteImageError` otherwise.
 """
 
 from __future__ import annotations
@@ -16,7 +22,18 @@ from typing import NamedTuple
 import numpy as np
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"  # the zero-length IEND chunk with its CRC
+_JPEG_SOI, _JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
 _COLOUR_TYPES = {0: "grey", 2: "RGB", 3: "palette", 4: "grey+alpha", 6: "RGBA"}
+
+
+class IncompleteImageError(ValueError):
+    """An image file that does not decode completely (truncated or corrupt)."""
+
+    def __init__(self, path: Path, reason: str) -> None:
+        self.path = Path(path)
+        self.reason = reason
+        super().__init__(f"image {self.path} does not decode completely: {reason}")
 
 
 class PNGHeader(NamedTuple):
@@ -76,17 +93,102 @@ def image_size(path: Path) -> tuple[int, int] | None:
     return jpeg_size(path)
 
 
+def _ends_complete(path: Path) -> bool | None:
+    """Whether a PNG/JPEG ends with its closing marker (None for other formats)."""
+    with Path(path).open("rb") as fh:
+        head = fh.read(8)
+        fh.seek(0, 2)
+        size = fh.tell()
+        fh.seek(max(0, size - 64))
+        tail = fh.read()
+    if head == _PNG_MAGIC:
+        return tail.endswith(_PNG_IEND)
+    if head[:2] == _JPEG_SOI:
+        # some encoders pad after the end-of-image marker
+        return tail.rstrip(b"\x00\r\n\xff").endswith(_JPEG_EOI) or tail.endswith(_JPEG_EOI)
+    return None
+
+
+def _pillow_problem(path: Path) -> str | None:
+    """Why Pillow cannot decode ``path`` completely, or None when it can."""
+    import warnings
+
+    from PIL import Image, ImageFile
+
+    strict = not ImageFile.LOAD_TRUNCATED_IMAGES
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with Image.open(path) as img:
+                if not strict:  # Pillow was relaxed globally: truncation then decodes silently
+                    img.verify()
+                else:
+                    img.load()
+    except (OSError, SyntaxError, ValueError, EOFError) as exc:
+        return str(exc) or type(exc).__name__
+    except Image.DecompressionBombError as exc:  # pragma: no cover - huge images
+        return str(exc)
+    return None
+
+
+def image_problem(path: Path, thorough: bool = False) -> str | None:
+    """Why image ``path`` does not decode completely, or None when it does.
+
+    A PNG must end with its ``IEND`` chunk and a JPEG with its end-of-image marker;
+    a file that does not (a truncated download or copy), and with ``thorough`` every
+    file, is decoded by Pillow, which raises on truncated or corrupt image data. A
+    file that lacks the marker but decodes completely (trailing bytes after the
+    image) is accepted.
+
+    Args:
+        path: Image file.
+        thorough: Decode every file with Pillow (also finds corrupt data inside a
+            complete-looking file; costs one extra decode).
+
+    Returns:
+        A short reason (``"truncated: ..."`` or ``"corrupt image data ..."``), or None.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"missing file {path}")
+    complete = _ends_complete(path)
+    if complete and not thorough:
+        return None
+    if complete is None and not thorough:
+        return None  # another format: leave it to the decoder
+    problem = _pillow_problem(path)
+    if problem is None:
+        return None
+    if complete is False:
+        return f"truncated: the file ends before its end-of-image marker (Pillow: {problem})"
+    return f"corrupt image data (Pillow: {problem})"
+
+
+def check_complete(path: Path) -> None:
+    """Raise :class:`IncompleteImageError` when ``path`` does not decode completely.
+
+    Raises:
+        IncompleteImageError: See :func:`image_problem` (the quick check).
+    """
+    problem = image_problem(path)
+    if problem is not None:
+        raise IncompleteImageError(path, problem)
+
+
 def _read(path: Path) -> np.ndarray:
     import open3d as o3d
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"missing file {path}")
+    check_complete(path)
     arr = np.asarray(o3d.io.read_image(str(path)))
     if arr.size == 0:
-        raise ValueError(
-            f"cannot read image {path}: open3d could not decode it (corrupt or not an image)"
-        )
+        # an empty or corrupt file is a bad frame like a truncated one (skipped by policy)
+        raise IncompleteImageError(path, "open3d could not decode it (corrupt or not an image)")
     return arr
 
 

@@ -2,7 +2,10 @@
 
 from ffframework.datasets.configs import (
     Open3DReconConfig,
+    RealSenseConfig,
     ReplicaConfig,
+    RosbagConfig,
+    RSBagConfig,
     ScanNetConfig,
     SyntheticConfig,
     ThreeDMatchConfig,
@@ -57,5 +60,29 @@ SPECS: list[PluginSpec] = [
         "procedural tabletop scene with class/instance/part ground truth (cached when path is "
         "null)",
         smoke_factory=f"{_FIX}:smoke_synthetic",
+    ),
+    PluginSpec(
+        "dataset",
+        "rosbag",
+        RosbagConfig,
+        "ROS 1 .bag / ROS 2 .db3/.mcap via rosbags (sensor_msgs Image + CameraInfo, stamp "
+        "association, optional PoseStamped/TF ground truth)",
+        smoke_factory="ffframework.datasets.bag_fixtures:smoke_rosbag",
+    ),
+    PluginSpec(
+        "dataset",
+        "rs_bag",
+        RSBagConfig,
+        "RealSense .bag recording replayed with open3d's RSBagReader or pyrealsense2 (depth "
+        "aligned to colour)",
+        smoke_factory="ffframework.datasets.realsense_fixtures:smoke_rs_bag",
+    ),
+    PluginSpec(
+        "dataset",
+        "realsense",
+        RealSenseConfig,
+        "live Intel RealSense camera (D400/L500), depth aligned to colour; runs in real time",
+        smoke_factory="ffframework.datasets.realsense_fixtures:smoke_realsense",
+        preflight="ffframework.datasets.realsense:preflight",
     ),
 ]

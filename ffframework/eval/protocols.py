@@ -762,7 +762,9 @@ def score_run(
     clicks = [Click(c.frame, c.u, c.v, c.cls) for c in state.clicks]
     if not classes or not clicks:
         return {}
-    idx, _, _ = state.trajectory()
+    # frames the tracker rejected carry only the last good pose: not scored
+    tracked_frames = getattr(system, "tracked_trajectory", None)
+    idx = tracked_frames()[0] if tracked_frames is not None else state.trajectory()[0]
     tracked = set(idx)
     candidates = [i for i in labelled_frames(dataset) if i in tracked]
     if not candidates:

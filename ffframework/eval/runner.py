@@ -200,6 +200,7 @@ def run_fused(
     Returns:
         ``({head name: MethodRun}, the system)`` (the caller may reuse its front-end).
     """
+    from ffframework.slam.loop import load_frame
     from ffframework.slam.system import OnlineSystem
 
     sys_cfg = system_config(cfg, frontend, overrides)
@@ -224,7 +225,9 @@ def run_fused(
             except ValueError as exc:
                 rejected.append(str(exc))
                 warnings.warn(f"eval: {exc}; click ignored", ClickWarning, stacklevel=2)
-        system.process_frame(dataset[i])
+        frame = load_frame(system, dataset, i)  # a bad frame is skipped (or raises, by policy)
+        if frame is not None:
+            system.process_frame(frame)
         if progress is not None:
             progress(i + 1, n)
     run_s = time.perf_counter() - t0

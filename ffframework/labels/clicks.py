@@ -7,7 +7,8 @@ spans ``[0, W) x [0, H)``). Problems are classified so that a bad click never
 crashes a run:
 
 * **errors** (the click cannot be used): non-finite or out-of-image coordinates,
-  a frame the dataset does not have, an empty class name. With ``strict=True`` they
+  a frame the dataset does not have, an empty class name or one holding control
+  characters (any other Unicode name is fine). With ``strict=True`` they
   raise :class:`ClickError`; otherwise the click is dropped with a warning.
 * **warnings** (the click is used): no valid depth at the clicked pixel. The click's
   ray is still rendered through the field's own density, so it still teaches the
@@ -27,7 +28,7 @@ import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
-from ffframework.datasets.clicks import Click
+from ffframework.datasets.clicks import Click, class_name_problem
 
 __all__ = [
     "ClickError",
@@ -89,6 +90,8 @@ def check_click(
     what = _describe(click)
     if not isinstance(click.cls, str) or not click.cls.strip():
         out.append(ClickProblem(click, "error", f"{what}: the class name is empty"))
+    elif (problem := class_name_problem(click.cls)) is not None:
+        out.append(ClickProblem(click, "error", f"{what}: {problem}"))
     try:
         u, v = float(click.u), float(click.v)
     except (TypeError, ValueError):

@@ -1,6 +1,6 @@
 """Label heads: from clicks to a class per rendered ray (group ``label_head``).
 
-Three readouts of the same fused map are compared (issue 7):
+Three readouts of the same fused map are compared:
 
 * :class:`SemanticMLPHead` (``semantic_mlp``), the paper's: the scene network's
   semantic logits ``s``, volume-rendered (Eq. 1, ``S^ = sum_i w_i s_i``) and trained

@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -201,11 +201,30 @@ def _click_rays(m: SavedMap, patch_radius: int, device: torch.device) -> tuple[A
     )
 
 
-def train_semantic_head(m: SavedMap, settings: RelabelSettings, seed: int = 0) -> list[float]:
+class TrainingCancelled(RuntimeError):
+    """``should_stop`` asked :func:`train_semantic_head` to stop; the map is left half-trained."""
+
+
+def train_semantic_head(
+    m: SavedMap,
+    settings: RelabelSettings,
+    seed: int = 0,
+    should_stop: Callable[[], bool] | None = None,
+) -> list[float]:
     """Train only the semantic head on the map's clicks.
+
+    Args:
+        m: The map; its scene's semantic head is trained in place.
+        settings: Steps, learning rate, patch radius.
+        seed: Seed of the ray sampling.
+        should_stop: Checked before every step; when it returns True, training stops
+            at once (a Ctrl-C must not wait for the remaining steps).
 
     Returns:
         The loss of every step.
+
+    Raises:
+        TrainingCancelled: ``should_stop`` returned True.
     """
     from ffframework.renderers.losses import semantic_loss
 
@@ -230,6 +249,8 @@ def train_semantic_head(m: SavedMap, settings: RelabelSettings, seed: int = 0) -
     losses: list[float] = []
     try:
         for step in range(settings.steps):
+            if should_stop is not None and should_stop():
+                raise TrainingCancelled(f"training stopped at step {step} of {settings.steps}")
             out = renderer(scene, rays, m.near, m.far, hints, features=False, generator=gen)
             if out.semantics is None:
                 raise ValueError(

@@ -273,3 +273,175 @@ def build_by_name(
 ) -> Any:
     """Build ``group/name`` from its default config plus ``overrides``."""
     return build(group, config_for(group, name, overrides), **runtime_kwargs)
+
+
+# ---------------------------------------------------------------------- data-only configs
+
+
+class PluginConfigError(PluginError, ValueError):
+    """Option settings from untrusted data (e.g. a saved map) that do not fit the option."""
+
+
+#: Keys Hydra gives a meaning of its own; never accepted from data.
+_HYDRA_KEYS = frozenset({"_target_", "_args_", "_recursive_", "_convert_", "_partial_"})
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def _check_value(value: Any, tp: Any, where: str) -> None:
+    """Raise :class:`PluginConfigError` unless ``value`` is plain data of type ``tp``."""
+    import types
+    import typing
+
+    if tp is Any or tp is object:
+        _check_plain(value, where)
+        return
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is typing.Union or (hasattr(types, "UnionType") and origin is types.UnionType):
+        for alt in args:
+            try:
+                _check_value(value, alt, where)
+                return
+            except PluginConfigError:
+                continue
+        raise PluginConfigError(
+            f"{where}: expected {_type_name(tp)}, got {type(value).__name__} {value!r:.60}"
+        )
+    if tp is type(None):
+        if value is not None:
+            raise PluginConfigError(f"{where}: expected None, got {type(value).__name__}")
+        return
+    if origin is typing.Literal:
+        if value not in args:
+            raise PluginConfigError(f"{where}: expected one of {list(args)}, got {value!r:.60}")
+        return
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if not isinstance(value, Mapping):
+            raise PluginConfigError(f"{where}: expected a mapping, got {type(value).__name__}")
+        check_config_fields(tp, value, where)
+        return
+    if origin in (list, tuple) or tp in (list, tuple):
+        if not isinstance(value, list | tuple):
+            raise PluginConfigError(f"{where}: expected a list, got {type(value).__name__}")
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(args) != len(value):
+                raise PluginConfigError(f"{where}: expected {len(args)} items, got {len(value)}")
+            for i, (v, a) in enumerate(zip(value, args, strict=True)):
+                _check_value(v, a, f"{where}[{i}]")
+            return
+        item = args[0] if args else Any
+        for i, v in enumerate(value):
+            _check_value(v, item, f"{where}[{i}]")
+        return
+    if origin is dict or tp is dict:
+        if not isinstance(value, Mapping):
+            raise PluginConfigError(f"{where}: expected a mapping, got {type(value).__name__}")
+        ktp, vtp = args if len(args) == 2 else (Any, Any)
+        for k, v in value.items():
+            _check_value(k, ktp, f"{where} key")
+            _check_value(v, vtp, f"{where}.{k}")
+        return
+    if tp is bool:
+        ok = isinstance(value, bool)
+    elif tp is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif tp is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+    elif tp is str:
+        ok = isinstance(value, str)
+    elif isinstance(tp, type) and issubclass(tp, str):  # str enums
+        ok = isinstance(value, str) and value in {getattr(m, "value", m) for m in tp}
+    else:
+        raise PluginConfigError(f"{where}: fields of type {_type_name(tp)} cannot come from data")
+    if not ok:
+        raise PluginConfigError(
+            f"{where}: expected {_type_name(tp)}, got {type(value).__name__} {value!r:.60}"
+        )
+    if isinstance(value, str) and "${" in value:
+        raise PluginConfigError(f"{where}: interpolations ('${{...}}') are not accepted in data")
+
+
+def _check_plain(value: Any, where: str) -> None:
+    """Accept only JSON-like data without Hydra's special keys or interpolations."""
+    if value is None or isinstance(value, bool | int | float):
+        return
+    if isinstance(value, str):
+        if "${" in value:
+            raise PluginConfigError(f"{where}: interpolations ('${{...}}') are not accepted")
+        return
+    if isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            _check_plain(v, f"{where}[{i}]")
+        return
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            if not isinstance(k, str) or k in _HYDRA_KEYS:
+                raise PluginConfigError(f"{where}: key {k!r} is not accepted in data")
+            _check_plain(v, f"{where}.{k}")
+        return
+    raise PluginConfigError(f"{where}: a {type(value).__name__} is not plain data")
+
+
+def check_config_fields(config_cls: type, values: Mapping[str, Any], where: str) -> None:
+    """Check that ``values`` are settings of the structured config ``config_cls``.
+
+    Every key must be a field of the dataclass and every value must have the field's
+    type (plain data only: numbers, strings, booleans, None, lists, mappings). Hydra's
+    special keys (``_target_``, ``_args_``, ...) are refused, except a ``_target_``
+    equal to the dataclass's own.
+
+    Raises:
+        PluginConfigError: An unknown key, a wrong type, or a foreign ``_target_``.
+    """
+    import typing
+
+    if not isinstance(values, Mapping):
+        raise PluginConfigError(f"{where}: expected a mapping, got {type(values).__name__}")
+    hints = typing.get_type_hints(config_cls)
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    own_target = getattr(config_cls, "_target_", None)
+    for key, value in values.items():
+        if key == "_target_":
+            if value != own_target:
+                raise PluginConfigError(
+                    f"{where}: _target_ {value!r} is not the option's own ({own_target!r})"
+                )
+            continue
+        if not isinstance(key, str) or key in _HYDRA_KEYS or key not in names:
+            known = ", ".join(sorted(n for n in names if n != "_target_"))
+            raise PluginConfigError(f"{where}: unknown setting {key!r} (known: {known})")
+        _check_value(value, hints.get(key, Any), f"{where}.{key}")
+
+
+def options_with_target(group: str, target: str) -> list[str]:
+    """Names of the options of ``group`` whose implementation is ``target`` (sorted)."""
+    return [n for n, p in _group_table(group).items() if p.spec.target == target]
+
+
+def build_from_data(group: str, name: str, values: Mapping[str, Any], **runtime_kwargs: Any) -> Any:
+    """Build the registered option ``group/name`` with settings read from untrusted data.
+
+    Unlike :func:`build`, what runs is decided by the registry only: the option is
+    looked up by name, ``values`` are checked against its structured config
+    (:func:`check_config_fields`) and the ``_target_`` is the registered one.
+
+    Raises:
+        UnknownPluginError: No such option.
+        PluginConfigError: ``values`` do not fit the option's config.
+        PluginTypeError: The built object is not an instance of the group's base class.
+    """
+    spec = get(group, name).spec
+    where = f"{group}={name}"
+    check_config_fields(spec.config, values, where)
+    clean = {k: v for k, v in values.items() if k != "_target_"}
+    try:
+        cfg = config_for(group, name, clean)
+    except Exception as exc:  # noqa: BLE001 - OmegaConf validation errors, reported as data errors
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PluginConfigError(f"{where}: {first}") from exc
+    if cfg.get("_target_") != spec.target:
+        raise PluginConfigError(f"{where}: the config's _target_ is not the registered one")
+    return build(group, cfg, **runtime_kwargs)

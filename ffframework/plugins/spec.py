@@ -30,6 +30,10 @@ class PluginSpec:
         smoke_factory: Optional ``"module:function"``; called with a temporary
             directory, it returns extra overrides (e.g. writes a tiny dataset
             and returns ``{"path": ...}``). Imported only by that test.
+        preflight: Optional ``"module:function"`` called with the command line's
+            overrides before a Hydra command writes anything, when the option is
+            selected there; it raises with a one-line message when the option cannot
+            run (e.g. no camera connected).
     """
 
     group: str
@@ -38,6 +42,7 @@ class PluginSpec:
     description: str
     smoke_overrides: Mapping[str, Any] = field(default_factory=dict)
     smoke_factory: str | None = None
+    preflight: str | None = None
 
     def __post_init__(self) -> None:
         if self.group not in GROUPS:

@@ -1,23 +1,32 @@
 """``ffusion run``: the online system on a dataset, outputs in the Hydra output directory.
 
-Writes ``metrics.json`` (frames, frames_dropped, keyframes, tracking_hz, mapping_hz,
-wall_s, params_bytes, tracking failures, and ``ate_rmse_m`` when the frames carry
-ground-truth poses), ``trajectory.txt`` (TUM format) and ``map.pt``
-(:mod:`ffframework.slam.persistence`). With clicks (by default the dataset's own, see
-``clicks`` in ``conf/run.yaml``) and label images, ``metrics.json`` also holds the
-segmentation scores (``miou``, ``per_class_iou``, ``feature_knn_2d``) and
-``segmentation/`` the overlay images (:func:`score_segmentation`). Every job seeds
-``random``, numpy and torch from ``seed`` first, so multirun jobs in one process do not
-leak state.
+Writes ``metrics.json`` (``status``: ok, failed, interrupted or lost; frames, frames_dropped,
+keyframes, tracking_hz, mapping_hz, wall_s, params_bytes, tracking failures, and
+``ate_rmse_m`` when the frames carry ground-truth poses), ``trajectory.txt`` (TUM
+format) and ``map.pt`` (:mod:`ffframework.slam.persistence`). With clicks (by default
+the dataset's own, see ``clicks`` in ``conf/run.yaml``) and label images,
+``metrics.json`` also holds the segmentation scores (``miou``, ``per_class_iou``,
+``feature_knn_2d``) and ``segmentation/`` the overlay images
+(:func:`score_segmentation`). The map and the trajectory are checkpointed during the
+run and written on a failure or an interruption too (:func:`run_task`), so a run never
+loses more than ``checkpoint.every_s`` seconds of work. Every job seeds ``random``,
+numpy and torch from ``seed`` first, so multirun jobs in one process do not leak state.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import random
+import signal
+import sys
+import threading
+import time
 import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import torch
@@ -26,6 +35,10 @@ from ffframework.slam.system import OnlineSystem, config_value
 
 __all__ = [
     "run_task",
+    "Checkpointer",
+    "RunInterrupted",
+    "stop_signals",
+    "write_trajectory",
     "seed_everything",
     "output_dir",
     "build_system",
@@ -65,6 +78,35 @@ def _choices() -> dict[str, str]:
         return {}
 
 
+def _set_on_command_line(key: str) -> bool:
+    """True when the job's command line overrides ``key`` (False outside a Hydra job)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        task = HydraConfig.get().overrides.task
+    except (ImportError, ValueError):
+        return False
+    return any(str(o).lstrip("+~").split("=", 1)[0] == key for o in task)
+
+
+def run_mode(cfg: Any, dataset: Any) -> str:
+    """``lockstep`` or ``realtime``: the config's ``mode``; a live source defaults to realtime.
+
+    A live camera delivers frames whether the system is ready or not, so unless the
+    command line asks for ``mode=lockstep`` it runs in real time (frames that arrive
+    while the system is busy are dropped and counted).
+
+    Raises:
+        ValueError: ``mode`` is neither.
+    """
+    mode = str(config_value(cfg, "mode", "lockstep"))
+    if getattr(dataset, "live", False) and not _set_on_command_line("mode"):
+        mode = "realtime"
+    if mode not in ("lockstep", "realtime"):
+        raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
+    return mode
+
+
 def _abs(path: str) -> Path:
     try:
         from hydra.utils import to_absolute_path
@@ -95,7 +137,14 @@ def load_click_file(system: OnlineSystem, path: Path) -> int:
 
 
 def _add_clicks(system: OnlineSystem, clicks: Any, source: str) -> int:
-    """Add ``clicks`` to ``system``; a click it refuses is warned about (naming ``source``)."""
+    """Add ``clicks`` to ``system``; a click it refuses is warned about (naming ``source``).
+
+    Raises:
+        ClassLimitError: The clicks name more classes than ``scene.max_classes`` (checked
+            before any is added, so the run does not start).
+    """
+    clicks = list(clicks)
+    system.check_class_limit([c.cls for c in clicks], source)
     n = 0
     for c in clicks:
         try:
@@ -155,8 +204,135 @@ def score_segmentation(cfg: Any, system: OnlineSystem, dataset: Any, out: Path) 
     )
 
 
+class RunInterrupted(BaseException):
+    """SIGINT or SIGTERM asked the run to stop (a ``BaseException``, like ``KeyboardInterrupt``).
+
+    Attributes:
+        signum: The signal number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
+
+
+@contextmanager
+def stop_signals() -> Iterator[None]:
+    """While inside, SIGINT and SIGTERM raise :class:`RunInterrupted` in the main thread.
+
+    Outside the main thread (where handlers cannot be set) nothing changes. The previous
+    handlers are restored on exit.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise RunInterrupted(signum)
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, handler)
+        except (ValueError, OSError):  # pragma: no cover - not the main interpreter
+            pass
+    try:
+        yield
+    finally:
+        for sig, previous in old.items():
+            signal.signal(sig, previous)
+
+
+def write_trajectory(out: Path, system: OnlineSystem) -> Path:
+    """Write the trajectory so far as ``out/trajectory.txt`` (TUM) and ``out/lost.txt``."""
+    from ffframework.slam.persistence import file_mode, remove_stale_temp_files
+
+    path = out / "trajectory.txt"
+    remove_stale_temp_files(out, {path.name, "lost.txt"})
+    for written in system.write_trajectory(out):  # tracked frames; lost.txt: frames without
+        os.chmod(written, file_mode())
+    return path
+
+
+class Checkpointer:
+    """A frame hook that writes ``map.pt`` and ``trajectory.txt`` while a run goes on.
+
+    A checkpoint is written after the frame at which ``every_s`` seconds have passed
+    since the last one (or since the start), and after every ``every_keyframes``-th new
+    keyframe; 0 turns either trigger off. Each write is atomic
+    (:func:`ffframework.slam.persistence.save_map`), so a run killed at any moment
+    leaves the previous checkpoint, which ``resume=`` continues from.
+
+    Args:
+        system: The online system.
+        out: The run's output directory.
+        every_s: Seconds between checkpoints (0: no time trigger).
+        every_keyframes: Keyframes between checkpoints (0: no keyframe trigger).
+        save_map: Write ``map.pt`` (``save_map=false``: only the trajectory).
+
+    Attributes:
+        written: Checkpoints written so far.
+        last_frame: Index of the last frame the hook saw (the last fully processed one).
+    """
+
+    def __init__(
+        self,
+        system: OnlineSystem,
+        out: Path,
+        every_s: float = 60.0,
+        every_keyframes: int = 10,
+        save_map: bool = True,
+    ) -> None:
+        if every_s < 0 or every_keyframes < 0:
+            raise ValueError(
+                f"checkpoint.every_s and checkpoint.every_keyframes must be >= 0, got "
+                f"{every_s} and {every_keyframes}"
+            )
+        self.system, self.out = system, out
+        self.every_s, self.every_keyframes, self.save_map = every_s, every_keyframes, save_map
+        self.written = 0
+        self.last_frame: int | None = None
+        self._new_keyframes = 0
+        self._last = time.monotonic()
+
+    def __call__(self, frame_index: int, items: dict[str, Any]) -> None:
+        """After each frame: note it, count a new keyframe, checkpoint when one is due."""
+        self.last_frame = int(frame_index)
+        if items.get("is_keyframe"):
+            self._new_keyframes += 1
+        due_time = self.every_s > 0 and time.monotonic() - self._last >= self.every_s
+        due_kf = self.every_keyframes > 0 and self._new_keyframes >= self.every_keyframes
+        if due_time or due_kf:
+            self.write()
+
+    def write(self) -> None:
+        """Write the checkpoint now (trajectory first, then the map)."""
+        write_trajectory(self.out, self.system)
+        if self.save_map:
+            self.system.save_map(self.out / "map.pt")
+        self.written += 1
+        self._new_keyframes = 0
+        self._last = time.monotonic()
+
+
+def _close_ui(run_ui: Any) -> None:
+    """Stop a run's web UI at once (no ``keep_open_s``) after a failed or interrupted run."""
+    for part, method in (("session", "close"), ("ui", "stop")):
+        try:
+            getattr(getattr(run_ui, part), method)()
+        except Exception as exc:  # noqa: BLE001 - the run's own error matters more
+            warnings.warn(f"stopping the web UI: {exc}", RuntimeWarning, stacklevel=2)
+
+
 def run_task(cfg: Any, out_dir: str | Path | None = None) -> dict[str, Any]:
     """Hydra task of ``ffusion run`` (primary config ``conf/run.yaml``).
+
+    The map and trajectory are checkpointed while the run goes on (:class:`Checkpointer`,
+    ``checkpoint`` block). On an exception, SIGINT or SIGTERM during the loop the map,
+    the trajectory so far and ``metrics.json`` (``"status": "failed"`` or
+    ``"interrupted"``, ``"error"``, ``"last_frame"``) are written before the error is
+    passed on: an exception is re-raised (exit 1), an interruption exits with
+    ``128 + signal``. A finished run has ``"status": "ok"``.
 
     Args:
         cfg: The composed config.
@@ -164,16 +340,31 @@ def run_task(cfg: Any, out_dir: str | Path | None = None) -> dict[str, Any]:
 
     Returns:
         The metrics written to ``metrics.json``.
+
+    Raises:
+        SystemExit: The run was interrupted (code 130 for SIGINT, 143 for SIGTERM).
     """
-    from ffframework.bench_report import write_json_atomic
     from ffframework.plugins import registry
-    from ffframework.slam.loop import run_lockstep, run_realtime
-    from ffframework.slam.metrics import write_tum
 
     out = Path(out_dir) if out_dir is not None else output_dir()
     out.mkdir(parents=True, exist_ok=True)
     system = build_system(cfg)
+    system.option_names = _choices()
     dataset = registry.build("dataset", cfg["dataset"])
+    try:
+        return _run(cfg, system, dataset, out)
+    finally:
+        # a camera stops streaming, a recording is finalised, a bag reader closes
+        close_dataset = getattr(dataset, "close", None)
+        if callable(close_dataset):
+            close_dataset()
+
+
+def _run(cfg: Any, system: OnlineSystem, dataset: Any, out: Path) -> dict[str, Any]:
+    """The body of :func:`run_task` once the system and the dataset are built."""
+    from ffframework.plugins import registry
+    from ffframework.slam.loop import run_lockstep, run_realtime
+    from ffframework.slam.persistence import write_json
 
     start = 0
     resume = config_value(cfg, "resume")
@@ -186,49 +377,159 @@ def run_task(cfg: Any, out_dir: str | Path | None = None) -> dict[str, Any]:
     if viz_cfg is not None and config_value(viz_cfg, "_target_"):
         system.visualizers.append(registry.build("viz", viz_cfg))
 
+    mode = run_mode(cfg, dataset)
+    save_map = bool(config_value(cfg, "save_map", True))
+    checkpoints = Checkpointer(
+        system,
+        out,
+        every_s=float(config_value(cfg, "checkpoint.every_s", 60.0)),
+        every_keyframes=int(config_value(cfg, "checkpoint.every_keyframes", 10)),
+        save_map=save_map,
+    )
+    system.hooks.append(checkpoints)
+
     from ffframework.ui.launch import start_run_ui
 
     run_ui = start_run_ui(cfg, system, out, len(dataset))
-    mode = str(config_value(cfg, "mode", "lockstep"))
     stop = config_value(cfg, "max_frames")
     progress = bool(config_value(cfg, "progress", True))
+    status, error, exit_code = "ok", None, 0
+    failure: BaseException | None = None
+    wall_before, t0 = system.wall_s, time.perf_counter()
     try:
-        if mode == "lockstep":
-            run_lockstep(system, dataset, start=start, stop=stop, progress=progress)
-        elif mode == "realtime":
-            rt = config_value(cfg, "realtime", {})
-            run_realtime(
-                system,
-                dataset,
-                fps=config_value(rt, "fps"),
-                speed=float(config_value(rt, "speed", 1.0)),
-                tracking_threads=int(config_value(rt, "tracking_threads", 1)),
-                mapping_threads=int(config_value(rt, "mapping_threads", 1)),
-                start=start,
-                stop=stop,
-                progress=progress,
-            )
+        with stop_signals():
+            try:
+                if mode == "lockstep":
+                    run_lockstep(system, dataset, start=start, stop=stop, progress=progress)
+                else:
+                    rt = config_value(cfg, "realtime", {})
+                    run_realtime(
+                        system,
+                        dataset,
+                        fps=config_value(rt, "fps"),
+                        speed=float(config_value(rt, "speed", 1.0)),
+                        tracking_threads=int(config_value(rt, "tracking_threads", 1)),
+                        mapping_threads=int(config_value(rt, "mapping_threads", 1)),
+                        start=start,
+                        stop=stop,
+                        progress=progress,
+                    )
+            finally:
+                for v in system.visualizers:
+                    v.close()
+    except RunInterrupted as exc:
+        if exc.signum == signal.SIGINT and getattr(dataset, "live", False):
+            # a live camera has no last frame: Ctrl-C ends its stream, and the run
+            # finishes like any other (map, trajectory, metrics, exit 0)
+            print("ffusion run: Ctrl-C ends the live stream; finishing the run", flush=True)
         else:
-            raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
-    finally:
-        for v in system.visualizers:
-            v.close()
+            status, error, exit_code = "interrupted", str(exc), 128 + exc.signum
+    except KeyboardInterrupt:
+        status, error, exit_code = "interrupted", "interrupted by SIGINT", 128 + signal.SIGINT
+    except Exception as exc:  # noqa: BLE001 - saved first, then re-raised
+        status, error, failure = "failed", f"{type(exc).__name__}: {exc}", exc
 
-    _, ts, poses = system.state.trajectory()
-    write_tum(out / "trajectory.txt", ts, poses)
-    if bool(config_value(cfg, "save_map", True)):
+    if system.wall_s == wall_before:  # the loop ended early and did not book its time
+        system.wall_s += time.perf_counter() - t0
+    if status != "ok":
+        if run_ui is not None:
+            _close_ui(run_ui)
+        _save_after_failure(
+            system, dataset, out, save_map, checkpoints, status, error, exit_code, failure
+        )
+
+    write_trajectory(out, system)
+    if save_map:
         system.save_map(out / "map.pt")
-    metrics = system.metrics()
-    metrics["dataset"] = getattr(dataset, "name", "dataset")
-    metrics["components"] = _choices()
+    metrics = _metrics(system, dataset, out, checkpoints, "ok")
+    if metrics.get("frames", 0) == 0 and metrics.get("frames_skipped", 0) > 0:
+        metrics["status"], metrics["error"] = "failed", "none of the frames could be used"
+    elif metrics.get("tracking_mostly_lost"):
+        metrics["status"] = "lost"  # outputs written, but not a usable reconstruction
     metrics["kf_depth_l1_m"] = _finite_or_none(system.keyframe_depth_error())
-    metrics["output_dir"] = str(out)
     metrics.update(score_segmentation(cfg, system, dataset, out))
-    write_json_atomic(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", metrics)
     _summary(metrics, out)
     if run_ui is not None:
         run_ui.finish()
+    _exit_if_mostly_lost(metrics, out)
     return metrics
+
+
+def _exit_if_mostly_lost(m: dict[str, Any], out: Path) -> None:
+    """Exit non-zero (outputs written) when most frames have no pose or none could be used."""
+    if m.get("frames", 0) == 0 and m.get("frames_skipped", 0) > 0:
+        raise SystemExit(
+            f"ffusion run: none of the frames could be used ({m['frames_skipped']} skipped, see "
+            f"metrics.json 'skipped_frames'); outputs in {out}"
+        )
+    if m.get("tracking_mostly_lost"):
+        raise SystemExit(
+            f"ffusion run: tracking was lost for {m['tracking_lost_frames']} of {m['frames']} "
+            f"frames (listed in {out / 'lost.txt'}); the outputs in {out} are not a usable "
+            "reconstruction"
+        )
+
+
+def _metrics(
+    system: OnlineSystem, dataset: Any, out: Path, checkpoints: Checkpointer, status: str
+) -> dict[str, Any]:
+    metrics = {"status": status, **system.metrics()}
+    metrics["dataset"] = getattr(dataset, "name", "dataset")
+    metrics["components"] = _choices()
+    metrics["output_dir"] = str(out)
+    metrics["checkpoints"] = checkpoints.written
+    metrics["last_frame"] = checkpoints.last_frame
+    return metrics
+
+
+def _save_after_failure(
+    system: OnlineSystem,
+    dataset: Any,
+    out: Path,
+    save_map: bool,
+    checkpoints: Checkpointer,
+    status: str,
+    error: str | None,
+    exit_code: int,
+    failure: BaseException | None,
+) -> NoReturn:
+    """Write what the run has after a failure or an interruption, then pass it on."""
+    from ffframework.slam.persistence import write_json
+
+    written, problems = [], []
+    steps: list[tuple[str, Callable[[], Any]]] = [
+        ("trajectory.txt", lambda: write_trajectory(out, system))
+    ]
+    if save_map:
+        steps.append(("map.pt", lambda: system.save_map(out / "map.pt")))
+    for name, step in steps:
+        try:
+            step()
+            written.append(name)
+        except Exception as exc:  # noqa: BLE001 - keep the earlier checkpoint, report why
+            problems.append(f"{name}: {type(exc).__name__}: {exc}")
+    try:
+        metrics = _metrics(system, dataset, out, checkpoints, status)
+    except Exception as exc:  # noqa: BLE001 - the metrics of a broken state may fail too
+        metrics = {"status": status, "output_dir": str(out), "last_frame": checkpoints.last_frame}
+        problems.append(f"metrics: {type(exc).__name__}: {exc}")
+    metrics["error"] = error
+    if problems:
+        metrics["save_errors"] = problems
+    write_json(out / "metrics.json", metrics)
+    written.append("metrics.json")
+    last = checkpoints.last_frame
+    done = "no frame" if last is None else f"frames up to {last}"
+    print(
+        f"ffusion run: {status} ({error}) after {done}; wrote {', '.join(written)} to {out}"
+        + (f"; could not write {'; '.join(problems)}" if problems else ""),
+        file=sys.stderr,
+        flush=True,
+    )
+    if failure is not None:
+        raise failure
+    raise SystemExit(exit_code)
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -248,8 +549,14 @@ def _summary(m: dict[str, Any], out: Path) -> None:
         f"tracking {f(m['tracking_hz'], '.1f')} Hz, mapping {f(m['mapping_hz'], '.2f')} Hz, "
         f"{m['tracking_failures']} tracking failures"
     )
+    if m.get("frames_skipped"):
+        line += f", {m['frames_skipped']} frames skipped (could not be read)"
+    if m.get("tracking_lost_frames"):
+        line += f", {m['tracking_lost_frames']} frames without a pose (lost.txt)"
     if "ate_rmse_m" in m:
         line += f", ATE {100 * m['ate_rmse_m']:.2f} cm"
+        if m.get("tracking_lost_frames"):
+            line += f" over the {m['ate_frames']} tracked frames"
     print(line)
     if "miou" in m:
         seg = (

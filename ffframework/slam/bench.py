@@ -1,7 +1,9 @@
 """``ffusion bench slam``: ATE and real-time rates of the online loop on real sequences.
 
 Cases (each a run of the system composed from ``conf/run.yaml`` plus the overrides
-recorded in the JSON):
+recorded in the JSON), each run once per tracker option of ``--trackers`` (default
+:data:`TRACKERS`: ``imap``, ``rgbd_odometry``, ``hybrid``, side by side; the fast preset
+takes only the tracker settings an option has, :data:`FAST_TRACKER_OVERRIDES`):
 
 * ``lockstep`` on ``sun3d-office-a`` and ``sun3d-office-b`` (640x480, the default
   ``efficientnet_lite0`` features, the default CPU configuration): ATE RMSE against
@@ -32,7 +34,16 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "PingPong", "CPU_OVERRIDES", "FAST_OVERRIDES", "run_case"]
+__all__ = [
+    "main",
+    "PingPong",
+    "CPU_OVERRIDES",
+    "FAST_OVERRIDES",
+    "FAST_TRACKER_OVERRIDES",
+    "TRACKERS",
+    "fast_overrides",
+    "run_case",
+]
 
 SEQUENCES = ("sun3d-office-a", "sun3d-office-b")
 
@@ -45,22 +56,43 @@ CPU_OVERRIDES: tuple[str, ...] = (
     "threads=1",
 )
 
-#: A faster preset for real time on two CPU cores: a 64-wide MLP with Fourier encoding,
-#: 8 + 8 samples in tracking, fewer pixels and iterations.
-FAST_OVERRIDES: tuple[str, ...] = (
+#: The tracker options every case is run with, side by side (``--trackers``).
+TRACKERS: tuple[str, ...] = ("imap", "rgbd_odometry", "hybrid")
+
+#: The map part of the fast preset: a 64-wide MLP with Fourier encoding, fewer mapping
+#: rays, steps and window frames.
+FAST_MAP_OVERRIDES: tuple[str, ...] = (
     "encoder=fourier",
     "encoder.num_freqs=6",
     "scene.hidden_dim=64",
-    "tracker.iterations=10",
-    "tracker.n_pixels=100",
-    "tracker.n_coarse=8",
-    "tracker.n_fine=8",
     "mapper.iterations=5",
     "mapper.rays_per_frame=100",
     "mapper.feature_rays_per_frame=50",
     "mapper.window=3",
     "mapper.bootstrap_iterations=200",
 )
+
+#: The tracker part of the fast preset, per tracker option (only keys the option has:
+#: the odometry has no iterations or pixels to cut, the hybrid keeps its few iterations).
+FAST_TRACKER_OVERRIDES: dict[str, tuple[str, ...]] = {
+    "imap": (
+        "tracker.iterations=10",
+        "tracker.n_pixels=100",
+        "tracker.n_coarse=8",
+        "tracker.n_fine=8",
+    ),
+    "hybrid": ("tracker.n_pixels=100", "tracker.n_coarse=8", "tracker.n_fine=8"),
+    "rgbd_odometry": (),
+}
+
+#: A faster preset for real time on two CPU cores with the ``imap`` tracker: the map
+#: part plus 8 + 8 samples in tracking, fewer pixels and iterations.
+FAST_OVERRIDES: tuple[str, ...] = (*FAST_MAP_OVERRIDES, *FAST_TRACKER_OVERRIDES["imap"])
+
+
+def fast_overrides(tracker: str) -> list[str]:
+    """The fast preset for ``tracker`` (the map part, plus that option's tracker part)."""
+    return [*FAST_MAP_OVERRIDES, *FAST_TRACKER_OVERRIDES.get(tracker, ())]
 
 
 def _shared_data() -> Path:
@@ -186,6 +218,7 @@ def run_case(
         "bootstrap_s": m["bootstrap_s"],
         "wall_s": time.perf_counter() - t0,
         "params_bytes": m["params_bytes"],
+        "tracker": str(cfg.tracker._target_).rsplit(".", 1)[-1],
         "overrides": list(overrides),
     }
     return rec
@@ -218,6 +251,8 @@ def _body(records: list[dict[str, Any]], info: dict[str, Any], note: str) -> str
         "track_ms",
         "map_round_ms",
         "features_ms",
+        "bootstrap_s",
+        "tracking_failures",
     ]
     return "\n".join(
         [
@@ -311,6 +346,11 @@ def main(argv: Sequence[str]) -> int:
     p.add_argument(
         "--seconds", type=float, default=0.0, help="loop realtime cases for this sensor time"
     )
+    p.add_argument(
+        "--trackers",
+        default=",".join(TRACKERS),
+        help="comma-separated tracker options, each case is run with each (default: all three)",
+    )
     p.add_argument("--skip-lockstep", action="store_true")
     p.add_argument("--skip-realtime", action="store_true")
     p.add_argument("--no-docs", action="store_true", help="do not rewrite docs/benchmarks.md")
@@ -331,24 +371,40 @@ def main(argv: Sequence[str]) -> int:
             "(set --data or FFUSION_SHARED_DATA)"
         )
         return 2
+    trackers = [t.strip() for t in ns.trackers.split(",") if t.strip()]
+    from ffframework.plugins import registry
+
+    known = sorted(registry.discover().get("tracker", {}))
+    unknown = [t for t in trackers if t not in known]
+    if unknown or not trackers:
+        print(f"ffusion bench slam: unknown tracker options {unknown or trackers}; known: {known}")
+        return 2
     base = [*CPU_OVERRIDES, *ns.overrides]
     load_before = _load()
     records: list[dict[str, Any]] = []
     if not ns.skip_lockstep:
         for seq in SEQUENCES:
-            ov = [*base, f"dataset.path={data / seq}", "mode=lockstep"]
-            records.append(run_case("lockstep", ov, ns.frames, False))
-            print(_line(records[-1]), flush=True)
+            for tracker in trackers:
+                ov = [*base, f"dataset.path={data / seq}", "mode=lockstep", f"tracker={tracker}"]
+                records.append(run_case(f"lockstep, {tracker}", ov, ns.frames, False))
+                print(_line(records[-1]), flush=True)
     if not ns.skip_realtime:
-        fast = list(FAST_OVERRIDES)
-        for name, extra in (
-            ("realtime", []),
-            ("realtime, fast", fast),
-            ("realtime, fast, features off", [*fast, "features=false"]),
-        ):
-            ov = [*base, f"dataset.path={data / SEQUENCES[0]}", "mode=realtime", *extra]
-            records.append(run_case(name, ov, ns.frames, True, ns.seconds))
-            print(_line(records[-1]), flush=True)
+        for tracker in trackers:
+            fast = fast_overrides(tracker)
+            for name, extra in (
+                ("realtime", []),
+                ("realtime, fast", fast),
+                ("realtime, fast, features off", [*fast, "features=false"]),
+            ):
+                ov = [
+                    *base,
+                    f"dataset.path={data / SEQUENCES[0]}",
+                    "mode=realtime",
+                    f"tracker={tracker}",
+                    *extra,
+                ]
+                records.append(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
+                print(_line(records[-1]), flush=True)
     info = machine_info("cpu")
     info["load_average_before"], info["load_average_after"] = load_before, _load()
     write_json_atomic(ns.out, {"benchmark": "slam", "machine": info, "records": records})
@@ -364,7 +420,7 @@ def _line(r: dict[str, Any]) -> str:
         )
 
     return (
-        f"{r['case']:<24} {r['sequence']:<16} frames {r['frames']:>4} "
+        f"{r['case']:<40} {r['sequence']:<16} frames {r['frames']:>4} "
         f"dropped {r['frames_dropped']:>4} kf {r['keyframes']:>3} "
         f"ATE {f(r['ate_rmse_cm'], '.2f')} cm  track {f(r['tracking_hz'], '.2f')} Hz  "
         f"map {f(r['mapping_hz'], '.2f')} Hz  wall {r['wall_s']:.0f} s"

@@ -18,6 +18,12 @@ counts, one after the other; deterministic for a seed (tests, evaluation).
 torch's intra-op thread pool is per thread (OpenMP), so the cores are split by
 ``torch.set_num_threads`` inside each worker (``tracking_threads``,
 ``mapping_threads``). The first frame is bootstrapped before the clock starts.
+
+Both loops load frames through :func:`load_frame`: a frame the dataset cannot use
+(:class:`~ffframework.datasets.base.BadFrameError`: an image that does not decode
+completely, no valid depth) is skipped with a warning naming the file and counted
+(``frames_skipped``), unless the dataset's ``on_bad_frame`` is ``error``. While the
+system is lost (:attr:`OnlineSystem.lost`) the mapping thread idles.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ import torch
 
 from ffframework.interfaces import Frame
 
-__all__ = ["run_lockstep", "run_realtime", "ProgressBar", "LatestSlot"]
+__all__ = ["run_lockstep", "run_realtime", "ProgressBar", "LatestSlot", "load_frame"]
 
 
 class ProgressBar:
@@ -94,6 +100,23 @@ class ProgressBar:
             self._progress.__exit__(*exc)
 
 
+def load_frame(system: Any, dataset: Sequence[Frame], index: int) -> Frame | None:
+    """``dataset[index]``, or None when it is a bad frame and the policy is to skip it.
+
+    Raises:
+        BadFrameError: The frame is bad and ``dataset.on_bad_frame`` is ``error``.
+    """
+    from ffframework.datasets.base import BadFrameError
+
+    try:
+        return dataset[index]
+    except BadFrameError as exc:
+        if getattr(dataset, "on_bad_frame", "skip") == "error":
+            raise
+        system.skip_frame(index, str(exc), exc.path)
+        return None
+
+
 def _range(dataset: Sequence[Frame], start: int, stop: int | None) -> tuple[int, int]:
     n = len(dataset)
     stop = n if stop is None else min(int(stop), n)
@@ -114,7 +137,9 @@ def run_lockstep(
     t0 = time.perf_counter()
     with ProgressBar(stop - start, progress, "ffusion run (lockstep)") as bar:
         for n, i in enumerate(range(start, stop), 1):
-            system.process_frame(dataset[i])
+            frame = load_frame(system, dataset, i)
+            if frame is not None:
+                system.process_frame(frame)
             bar.update(n, system)
     system.wall_s += time.perf_counter() - t0
 
@@ -224,11 +249,15 @@ def run_realtime(
     st = system.state
     first = start
     t_wall0 = time.perf_counter()
-    if st.num_keyframes == 0:
-        frame = system.prepare(dataset[start])
-        tr = system.bootstrap(frame)
-        system.emit(frame.index, system.frame_items(frame, tr, True, {}))
-        first = start + 1
+    while st.num_keyframes == 0 and first < stop:  # the first usable frame starts the map
+        frame = load_frame(system, dataset, first)
+        first += 1
+        if frame is None:
+            continue
+        frame = system.prepare(frame)
+        if system.can_bootstrap(frame):
+            tr = system.bootstrap(frame)
+            system.emit(frame.index, system.frame_items(frame, tr, True, {}))
     if first >= stop:
         system.wall_s += time.perf_counter() - t_wall0
         return
@@ -253,8 +282,8 @@ def run_realtime(
                 if newest > k:  # the loader itself fell behind: those frames never reached us
                     st.count("frames_dropped", newest - k)
                     k = newest
-                item = dataset[first + k]
-                if slot.put(item):
+                item = load_frame(system, dataset, first + k)
+                if item is not None and slot.put(item):
                     st.count("frames_dropped")
                 k += 1
         except BaseException as exc:  # noqa: BLE001 - re-raised by the caller
@@ -270,6 +299,9 @@ def run_realtime(
                 if item is None and tracking_done.is_set():
                     system.fill_keyframe_features()
                     break
+                if system.lost:  # no mapping on unknown poses
+                    stop_event.wait(0.02)
+                    continue
                 current = system.current_window_frame(*item) if item is not None else None
                 system.map_round(current)
         except BaseException as exc:  # noqa: BLE001

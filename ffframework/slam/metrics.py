@@ -8,6 +8,9 @@ system observes metric scale), then the RMSE of the position differences is
 reported, in metres. Frames whose reference pose is missing or not finite are left
 out of both trajectories. With fewer than 3 usable poses, or when the positions are
 degenerate (all on one point or line), the trajectories are compared unaligned.
+
+The TUM format has no flag for a frame without a pose, so ``trajectory.txt`` holds
+only tracked frames and ``lost.txt`` (:func:`write_lost`) lists the others.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["ate", "write_tum", "read_tum"]
+__all__ = ["ate", "write_tum", "read_tum", "write_lost", "read_lost"]
 
 
 def _as_se3_list(poses: torch.Tensor | np.ndarray) -> list[np.ndarray]:
@@ -125,3 +128,44 @@ def read_tum(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
 
     traj = file_interface.read_tum_trajectory_file(str(path))
     return np.asarray(traj.timestamps), np.stack(traj.poses_se3)
+
+
+def _write_atomic(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_lost(path: str | os.PathLike[str], frames: Sequence[tuple[int, float, str]]) -> Path:
+    """Write the frames without a pose, one ``frame timestamp reason`` line each, atomically.
+
+    Args:
+        path: Output file (``lost.txt``).
+        frames: ``(frame index, timestamp, reason)`` in frame order.
+
+    Returns:
+        ``path``.
+    """
+    lines = ["# frames without a pose (tracking failed or lost): frame timestamp reason\n"]
+    for index, ts, reason in frames:
+        one_line = " ".join(str(reason).split())
+        lines.append(f"{int(index)} {float(ts):.6f} {one_line}\n")
+    return _write_atomic(Path(path), "".join(lines))
+
+
+def read_lost(path: str | os.PathLike[str]) -> list[tuple[int, float, str]]:
+    """``(frame, timestamp, reason)`` rows of a :func:`write_lost` file."""
+    rows = []
+    for line in Path(path).read_text().splitlines():
+        if not line.strip() or line.startswith("#"):
+            continue
+        parts = line.split(" ", 2)
+        rows.append((int(parts[0]), float(parts[1]), parts[2] if len(parts) > 2 else ""))
+    return rows

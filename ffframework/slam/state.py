@@ -42,7 +42,7 @@ class Keyframe:
         frame_index: Index of the frame in the dataset.
         timestamp: Frame time, seconds.
         intrinsics: Camera intrinsics of ``rgb``/``depth``.
-        rgb: ``(H, W, 3)`` uint8 colour (kept compact; issue 7/8 render overlays from it).
+        rgb: ``(H, W, 3)`` uint8 colour (kept compact; overlays are rendered from it).
         depth: ``(H, W)`` float32 metres, 0 = invalid (never NaN: see :func:`sanitise_frame`).
         base_pose: ``(4, 4)`` float32 camera-to-world pose the increment applies to.
         delta: ``(6,)`` se(3) increment ``(rho, phi)``; a leaf tensor requiring grad unless fixed.

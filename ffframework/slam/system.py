@@ -13,10 +13,21 @@ Components are built in dependency order through
 :class:`OnlineSystem` owns the :class:`~ffframework.slam.state.SlamState`, the
 :class:`~ffframework.slam.mapper.Mapper` and the hooks. The loops that feed it frames
 (lockstep and real-time) live in :mod:`ffframework.slam.loop`. Extension points for
-labelling (issue 7) and visualisation (issue 8): :meth:`OnlineSystem.add_click`
+labelling and visualisation: :meth:`OnlineSystem.add_click`
 (thread-safe, also while a run is live), :attr:`OnlineSystem.hooks` and
 :attr:`OnlineSystem.visualizers` (called after every processed frame with an
 ``items`` dict), :attr:`Mapper.loss_hooks` (extra loss terms).
+
+Failure handling in the per-frame step, the same for every tracker option:
+
+* a frame the dataset cannot decode (:class:`~ffframework.datasets.base.BadFrameError`)
+  is skipped by the loop (:meth:`OnlineSystem.skip_frame`, counted as ``frames_skipped``);
+* a frame the tracker rejects has no pose: it is neither mapped nor keyframed, left out
+  of ``trajectory.txt`` and of the ATE, and listed in ``lost.txt``;
+* after ``tracker.lost_after`` consecutive rejections the system is *lost*
+  (:attr:`OnlineSystem.lost`): it stops mapping and, each frame, tracks from the last
+  good pose and from the poses of the ``tracker.relocalise_keyframes`` keyframes nearest
+  it (the tracker's own acceptance tests decide), and resumes at the first pose found.
 """
 
 from __future__ import annotations
@@ -37,7 +48,7 @@ from ffframework.plugins import registry
 from ffframework.slam.mapper import Mapper, MapperConfig
 from ffframework.slam.state import ClickRecord, Keyframe, SlamState, sanitise_frame
 
-__all__ = ["OnlineSystem", "FrameHook", "config_value"]
+__all__ = ["OnlineSystem", "FrameHook", "config_value", "ClassLimitError"]
 
 #: ``hook(frame_index, items)`` called after every processed frame.
 FrameHook = Callable[[int, dict[str, Any]], None]
@@ -58,6 +69,43 @@ def config_value(cfg: Any, key: str, default: Any = None) -> Any:
         except Exception:  # noqa: BLE001 - missing keys of structured configs
             return default
     return default if node is None else node
+
+
+class ClassLimitError(ValueError):
+    """A click names more classes than the scene's semantic head can hold."""
+
+
+class _PriorView:
+    """The SLAM state as a tracker sees it, with one given pose as its only prior.
+
+    Trackers start from ``state.recent_good_poses()`` / ``state.last_good_pose``; this
+    view answers both with ``prior`` and passes everything else to the real state, so
+    relocalisation works for any tracker that follows that contract.
+    """
+
+    def __init__(self, state: SlamState, prior: tuple[int, float, Tensor]) -> None:
+        self._state = state
+        self._prior = prior
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._state, name)
+
+    @property
+    def last_good_pose(self) -> Tensor:
+        """``(4, 4)`` the prior pose."""
+        return self._prior[2].clone()
+
+    def recent_good_poses(self, n: int = 2) -> list[tuple[int, float, Tensor]]:
+        """The prior alone (so a constant-velocity prediction is the prior itself)."""
+        del n
+        return [(self._prior[0], self._prior[1], self._prior[2].clone())]
+
+
+def _pose_distance(a: Tensor, b: Tensor) -> float:
+    """Translation (m) plus 0.3 m per radian of rotation between two ``(4, 4)`` poses."""
+    rel = torch.linalg.inv(a.to(torch.float64)) @ b.to(torch.float64)
+    cos = float(((rel[:3, :3].diagonal().sum() - 1) / 2).clamp(-1.0, 1.0))
+    return float(rel[:3, 3].norm()) + 0.3 * math.acos(cos)
 
 
 def _plain(cfg: Any) -> Any:
@@ -132,6 +180,21 @@ class OnlineSystem:
         self.map_every = int(config_value(cfg, "map_every", 1))
         if self.map_every < 1:
             raise ValueError(f"map_every must be >= 1, got {self.map_every}")
+        #: Consecutive tracking failures that make the system lost (``tracker.lost_after``).
+        self.lost_after = int(config_value(cfg, "tracker.lost_after", 3))
+        #: Keyframes tried per frame while lost (``tracker.relocalise_keyframes``).
+        self.relocalise_keyframes = int(config_value(cfg, "tracker.relocalise_keyframes", 3))
+        if self.lost_after < 1 or self.relocalise_keyframes < 0:
+            raise ValueError(
+                "tracker.lost_after must be >= 1 and tracker.relocalise_keyframes >= 0, got "
+                f"{self.lost_after} and {self.relocalise_keyframes}"
+            )
+        #: True while tracking is lost: no mapping, relocalisation against the keyframes.
+        self.lost = False
+        self._failure_streak = 0
+        self._lost_reasons: dict[int, str] = {}
+        #: ``{"frame", "file", "reason"}`` of every frame skipped as undecodable.
+        self.skipped_frames: list[dict[str, Any]] = []
 
         self.hooks: list[FrameHook] = []
         self.visualizers: list[Visualizer] = []
@@ -151,6 +214,8 @@ class OnlineSystem:
         self._pending_clicks: list[tuple[int, float, float, str]] = []
         self._click_lock = threading.Lock()
         self._hook_errors: set[int] = set()
+        #: ``{group: option name}`` of the components (Hydra's choices), recorded in maps.
+        self.option_names: dict[str, str] = {}
 
     # ------------------------------------------------------------------ features
 
@@ -203,6 +268,7 @@ class OnlineSystem:
                 f"click on frame {frame}: class name must be a non-empty string, got {cls!r}"
             )
         with self._click_lock:
+            self.check_class_limit([cls], f"click on frame {frame}", pending=True)
             kf = self.state.keyframe_of_frame(int(frame))
             if kf is not None:
                 _check_pixel(int(frame), u, v, kf.hw, kf.depth)
@@ -244,6 +310,44 @@ class OnlineSystem:
                 return ClickRecord(f, u, v, cls, -1)
             return self.state.remove_last_click()
 
+    def pending_clicks(self) -> list[tuple[int, float, float, str]]:
+        """Clicks ``(frame, u, v, class)`` waiting for frames still to come; thread-safe."""
+        with self._click_lock:
+            return list(self._pending_clicks)
+
+    def class_capacity(self) -> int | None:
+        """Classes the scene's semantic head can hold (``scene.max_classes``), or None."""
+        limit = getattr(self.scene, "max_classes", None)
+        return None if limit is None else int(limit)
+
+    def check_class_limit(self, names: Any, source: str, *, pending: bool = True) -> None:
+        """Refuse class names that would overflow the semantic head (before anything runs).
+
+        Args:
+            names: Class names about to be clicked, in order.
+            source: What the names come from (for the message), e.g. a click file.
+            pending: Also count the classes of clicks still waiting for their frame.
+
+        Raises:
+            ClassLimitError: The known classes plus the new ones exceed ``scene.max_classes``.
+        """
+        limit = self.class_capacity()
+        if limit is None:
+            return
+        known = list(self.state.class_names)
+        if pending:
+            known += [c for _, _, _, c in self._pending_clicks if c not in known]
+        new = [n for n in dict.fromkeys(names) if n not in known]
+        if len(known) + len(new) <= limit:
+            return
+        shown = ", ".join(repr(n) for n in [*known, *new][:12])
+        raise ClassLimitError(
+            f"{source}: {len(known) + len(new)} classes ({shown}"
+            f"{', ...' if len(known) + len(new) > 12 else ''}) but the scene's semantic head "
+            f"holds scene.max_classes={limit}; use at most {limit} class names or raise "
+            "scene.max_classes"
+        )
+
     def _take_pending_clicks(self, frame_index: int) -> list[tuple[int, float, float, str]]:
         with self._click_lock:
             mine = [c for c in self._pending_clicks if c[0] == frame_index]
@@ -263,6 +367,28 @@ class OnlineSystem:
                 self.state.record_event("click_rejected", f, message=str(exc))
 
     # ------------------------------------------------------------------ per-frame steps
+
+    def skip_frame(self, index: int, reason: str, path: str | None = None) -> None:
+        """Record that frame ``index`` was skipped (it could not be used) and warn naming the file.
+
+        Args:
+            index: Dataset position of the frame.
+            reason: What is wrong with it (the dataset's message).
+            path: The offending file, when known.
+        """
+        self.state.count("frames_skipped")
+        self.state.record_event("frame_skipped", int(index), file=path, message=reason)
+        with self.state.lock:
+            self.skipped_frames.append({"frame": int(index), "file": path, "reason": reason})
+        self.next_frame = max(self.next_frame, int(index) + 1)
+        self._reject_pending_clicks(int(index), "was skipped (it could not be used)")
+        warnings.warn(f"frame {index} skipped: {reason}", RuntimeWarning, stacklevel=2)
+
+    def _reject_pending_clicks(self, frame_index: int, why: str) -> None:
+        for f, _, _, cls in self._take_pending_clicks(frame_index):
+            msg = f"click {cls!r} on frame {f} dropped: the frame {why}"
+            warnings.warn(msg, RuntimeWarning, stacklevel=3)
+            self.state.record_event("click_rejected", f, message=msg)
 
     def prepare(self, frame: Frame) -> Frame:
         """Sanitise a frame (non-finite depth and depth outside ``[near, far]`` -> invalid)."""
@@ -307,14 +433,26 @@ class OnlineSystem:
             features yet; :meth:`fill_keyframe_features` computes them).
         """
         t0 = time.perf_counter()
-        tr = self.tracker.track(frame, self.state)
+        tr = self.relocalise(frame) if self.lost else self.tracker.track(frame, self.state)
         self.timings["track"].append(time.perf_counter() - t0)
         self.state.count("frames")
         self.state.set_pose(frame.index, tr.pose, frame.timestamp, good=not tr.diverged)
         if tr.diverged:
             self.state.count("tracking_failures")
             self.state.record_event("tracking_failure", frame.index, message=tr.message)
+            self._tracking_failed(frame, tr)
             return tr, False
+        if self.lost:
+            self.lost = False
+            self.state.count("relocalisations")
+            self.state.record_event("relocalised", frame.index, failed_frames=self._failure_streak)
+            warnings.warn(
+                f"tracking found again at frame {frame.index} after {self._failure_streak} "
+                "frames without a pose; mapping resumes",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        self._failure_streak = 0
         add = self._has_pending_click(frame.index) or bool(
             self.keyframe_policy.should_add(frame, tr, self.state)
         )
@@ -323,6 +461,73 @@ class OnlineSystem:
             self._evict()
             self._apply_clicks(frame)
         return tr, add
+
+    def _tracking_failed(self, frame: Frame, tr: TrackResult) -> None:
+        """Bookkeeping of a frame without a pose; enters the lost state after ``lost_after``."""
+        self._failure_streak += 1
+        with self.state.lock:
+            self._lost_reasons[frame.index] = tr.message or "tracking failed"
+        self._reject_pending_clicks(frame.index, "has no pose (tracking failed)")
+        if self.lost or self._failure_streak < self.lost_after:
+            return
+        self.lost = True
+        self.state.count("tracking_lost_episodes")
+        self.state.record_event(
+            "tracking_lost", frame.index, failures=self._failure_streak, message=tr.message
+        )
+        warnings.warn(
+            f"tracking lost at frame {frame.index} after {self._failure_streak} consecutive "
+            f"failures ({tr.message}); mapping stops until a pose is found against the keyframes",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+
+    def relocalisation_priors(self) -> list[tuple[int, float, Tensor]]:
+        """Poses to track from while lost: the last good pose, then the nearest keyframes.
+
+        Returns:
+            ``(frame, time, (4, 4) pose)`` of the last good pose and of the
+            ``relocalise_keyframes`` keyframes closest to it (mapper-optimised poses).
+        """
+        recent = self.state.recent_good_poses(1)
+        if not recent:
+            return []
+        anchor = recent[-1][2]
+        kfs = [kf for kf in self.state.keyframe_list() if kf.frame_index != recent[-1][0]]
+        kfs.sort(key=lambda kf: _pose_distance(anchor, kf.pose().cpu()))
+        picked = kfs[: self.relocalise_keyframes]
+        return [*recent, *((kf.frame_index, kf.timestamp, kf.pose().cpu()) for kf in picked)]
+
+    def relocalise(self, frame: Frame) -> TrackResult:
+        """Track ``frame`` from each of :meth:`relocalisation_priors`; the best accepted pose.
+
+        The tracker's own acceptance tests decide (its divergence checks); among the
+        accepted poses the one with the lowest loss wins. Works for any tracker that takes
+        its initial pose from ``state.recent_good_poses()`` / ``state.last_good_pose``.
+
+        Returns:
+            The accepted result, or a diverged result (the last good pose) naming the priors.
+        """
+        priors = self.relocalisation_priors()
+        best: TrackResult | None = None
+        last = ""
+        for prior in priors:
+            tr = self.tracker.track(frame, _PriorView(self.state, prior))
+            if tr.diverged:
+                last = tr.message
+            elif best is None or tr.loss < best.loss:
+                best = tr
+        if best is not None:
+            return best
+        fallback = self.state.last_good_pose
+        frames = [p[0] for p in priors]
+        return TrackResult(
+            (fallback if fallback is not None else torch.eye(4)).clone(),
+            math.nan,
+            0,
+            diverged=True,
+            message=f"lost: no pose found from the poses of frames {frames} ({last})",
+        )
 
     def _evict(self) -> None:
         to_evict = getattr(self.keyframe_policy, "to_evict", None)
@@ -350,21 +555,39 @@ class OnlineSystem:
             -1, frame, pose, self.features_for(frame.rgb), self.device, fixed=True
         )
 
-    def process_frame(self, frame: Frame) -> dict[str, Any]:
+    def can_bootstrap(self, frame: Frame) -> bool:
+        """True when a (prepared) frame can start the map; else it is skipped with a warning."""
+        if bool((frame.depth > 0).any()):
+            return True
+        self.skip_frame(
+            frame.index,
+            f"no valid depth within [near, far] = [{self.state.near:g}, {self.state.far:g}] m: "
+            "the map cannot start from it",
+            frame.extras.get("depth_path") if frame.extras else None,
+        )
+        return False
+
+    def process_frame(self, frame: Frame) -> dict[str, Any] | None:
         """Lockstep: bootstrap or track, keyframe decision, one mapping round; then hooks.
 
+        While :attr:`lost` nothing is mapped. A first frame without valid depth is skipped.
+
         Returns:
-            The ``items`` dict given to hooks and visualisers.
+            The ``items`` dict given to hooks and visualisers (None for a skipped frame).
         """
         t0 = time.perf_counter()
         frame = self.prepare(frame)
         stats: dict[str, float] = {}
         if self.state.num_keyframes == 0:
+            if not self.can_bootstrap(frame):
+                return None
             tr = self.bootstrap(frame)
             added = True
         else:
             tr, added = self.track(frame)
-            if tr.diverged:
+            if self.lost:
+                pass  # mapping stops while lost: a map built on unknown poses would be corrupt
+            elif tr.diverged:
                 stats = self.map_round(None)
             elif added:
                 stats = self.map_round(None)
@@ -390,6 +613,7 @@ class OnlineSystem:
             "tracking_hz": len(tt) / sum(tt) if tt and sum(tt) > 0 else 0.0,
             "mapping_hz": len(mt) / sum(mt) if mt and sum(mt) > 0 else 0.0,
             "keyframes": float(self.state.num_keyframes),
+            "lost": float(self.lost),
         }
         kfs = self.state.keyframe_list()
         return {
@@ -436,11 +660,49 @@ class OnlineSystem:
         )
         return scene_bytes + sum(p.numel() * p.element_size() for p in self.renderer.parameters())
 
+    def tracked_trajectory(self) -> tuple[list[int], list[float], Tensor]:
+        """Frame indices, timestamps and ``(N, 4, 4)`` poses of the frames with a pose.
+
+        Frames the tracker rejected (their recorded pose is only the last good one) are
+        left out; :meth:`lost_frames` lists them.
+        """
+        idx, ts, poses = self.state.trajectory()
+        with self.state.lock:
+            keep = [k for k, i in enumerate(idx) if self.state.good.get(i, False)]
+        return [idx[k] for k in keep], [ts[k] for k in keep], poses[keep]
+
+    def lost_frames(self) -> list[tuple[int, float, str]]:
+        """``(frame, time, reason)`` of every processed frame without a pose, in order."""
+        with self.state.lock:
+            return [
+                (i, self.state.timestamps[i], self._lost_reasons.get(i, "tracking failed"))
+                for i in sorted(self.state.poses)
+                if not self.state.good.get(i, False)
+            ]
+
+    def write_trajectory(self, out_dir: str | Path) -> tuple[Path, Path]:
+        """Write ``trajectory.txt`` (TUM, frames with a pose) and ``lost.txt`` (frames without).
+
+        Returns:
+            The two paths.
+        """
+        from ffframework.slam.metrics import write_lost, write_tum
+
+        out = Path(out_dir)
+        _, ts, poses = self.tracked_trajectory()
+        return write_tum(out / "trajectory.txt", ts, poses), write_lost(
+            out / "lost.txt", self.lost_frames()
+        )
+
     def ate(self) -> dict[str, Any] | None:
-        """ATE of the trajectory against the frames' ground truth (None without any)."""
+        """ATE of the tracked frames against their ground truth (None without any).
+
+        Frames without a pose (tracking failed or lost) are left out: their recorded
+        pose is only the last good one.
+        """
         from ffframework.slam.metrics import ate
 
-        idx, _, poses = self.state.trajectory()
+        idx, _, poses = self.tracked_trajectory()
         if not idx or not any(i in self.gt_poses for i in idx):
             return None
         ref = torch.stack(
@@ -506,6 +768,14 @@ class OnlineSystem:
             "keyframes_evicted": c["keyframes_evicted"],
             "depth_values_invalidated": c["depth_values_invalidated"],
             "depth_values_out_of_range": c.get("depth_values_out_of_range", 0),
+            "frames_skipped": c.get("frames_skipped", 0),
+            "skipped_frames": list(self.skipped_frames[:1000]),
+            "tracked_frames": len(self.tracked_trajectory()[0]),
+            "tracking_lost_frames": len(self.lost_frames()),
+            "tracking_lost_episodes": c.get("tracking_lost_episodes", 0),
+            "relocalisations": c.get("relocalisations", 0),
+            "lost_at_end": self.lost,
+            "tracking_mostly_lost": len(self.lost_frames()) * 2 > c["frames"],
             "feature_dim": int(self.renderer.feature_dim),
             "classes": list(self.state.class_names),
             "clicks": len(self.state.clicks),
@@ -517,6 +787,7 @@ class OnlineSystem:
         if a is not None and a.get("n", 0) > 0:
             out["ate_rmse_m"] = a["rmse"]
             out["ate"] = a
+            out["ate_frames"] = a["n"]  # tracked frames only: lost frames have no pose
         with self.state.lock:
             out["events"] = list(self.state.events[-200:])
         return out
@@ -525,24 +796,30 @@ class OnlineSystem:
 
     def map_payload(self) -> dict[str, Any]:
         """Everything needed to continue: weights, keyframes, trajectory, clicks, config."""
-        from omegaconf import DictConfig, OmegaConf
+        from omegaconf import OmegaConf
 
-        from ffframework.slam.persistence import keyframes_payload
+        from ffframework.slam.persistence import (
+            components_payload,
+            keyframes_payload,
+            strip_secrets,
+        )
 
         idx, ts, poses = self.state.trajectory()
-        cfg_yaml = (
-            OmegaConf.to_yaml(self.cfg, resolve=True)
-            if isinstance(self.cfg, DictConfig)
-            else repr(self.cfg)
-        )
+        plain = _plain(self.cfg)
+        plain = strip_secrets(plain) if isinstance(plain, Mapping) else {}
+        cfg_yaml = OmegaConf.to_yaml(OmegaConf.create(plain))
+        components = components_payload(plain, self.option_names)
         with self.state.map_lock:
             scene_sd = {k: v.detach().cpu().clone() for k, v in self.scene.state_dict().items()}
             renderer_sd = {
                 k: v.detach().cpu().clone() for k, v in self.renderer.state_dict().items()
             }
+        # taken before state.lock: add_click takes the click lock, then state.lock
+        pending = self.pending_clicks()
         with self.state.lock:
             return {
                 "config": cfg_yaml,
+                "components": components,
                 "scene": scene_sd,
                 "renderer": renderer_sd,
                 "feature_dim": int(self.renderer.feature_dim),
@@ -563,6 +840,9 @@ class OnlineSystem:
                 "gt_poses": {int(k): v for k, v in self.gt_poses.items()},
                 "next_frame": int(self.next_frame),
                 "counters": dict(self.state.counters),
+                "pending_clicks": [
+                    {"frame": f, "u": u, "v": v, "class": c} for f, u, v, c in pending
+                ],
             }
 
     def save_map(self, path: str | Path) -> Path:
@@ -622,6 +902,11 @@ class OnlineSystem:
             st.counters.update({k: int(v) for k, v in data["counters"].items()})
         self.gt_poses.update({int(k): v for k, v in data.get("gt_poses", {}).items()})
         self.next_frame = int(data["next_frame"])
+        with self._click_lock:
+            self._pending_clicks = [
+                (int(c["frame"]), float(c["u"]), float(c["v"]), str(c["class"]))
+                for c in data.get("pending_clicks", [])
+            ]
         self.mapper.optimizer = None  # rebuilt on the next step
         return data
 

@@ -12,9 +12,13 @@ tracking and mapping can run in two threads without touching each other's tensor
 
 Divergence (any of: non-finite loss, gradient or pose; too few valid pixels; a final
 loss ``max_loss_growth`` times the loss at the prediction; a pose further than
-``max_translation`` / ``max_rotation_deg`` from the prediction) returns the last good
-pose with ``diverged=True`` and a message; the online loop records the event and
-neither maps nor keyframes that frame.
+``max_translation`` / ``max_rotation_deg`` from the prediction; fewer than
+``min_good_fraction`` of the pixels explained by the map at the final pose, i.e. a
+frame that does not fit the map) returns the last good pose with ``diverged=True``
+and a message; the online loop records the event and neither maps nor keyframes
+that frame. Repeated failures make the *system* lost (``ffframework.slam.system``);
+the tracker itself keeps no such state: it starts from whatever prior the state
+gives it (:meth:`ImapTracker.predict`), which is how the system relocalises.
 """
 
 from __future__ import annotations
@@ -75,6 +79,11 @@ class ImapTracker(Tracker):
         n_coarse: Coarse samples per ray of the tracking renderer copy (None: unchanged).
         n_fine: Fine samples per ray of the tracking renderer copy (None: unchanged).
         lr_decay: The learning rate decays geometrically to ``lr * lr_decay`` at the last iteration.
+        min_good_fraction: Fewer well-explained pixels (``good_fraction``) at the final
+            pose is a failure (0: off).
+        lost_after: Consecutive failures after which the online system is lost (read by
+            the system, the same for every tracker; stored here only).
+        relocalise_keyframes: Keyframes the system tries per frame while lost (idem).
     """
 
     def __init__(
@@ -91,6 +100,9 @@ class ImapTracker(Tracker):
         n_coarse: int | None = None,
         n_fine: int | None = None,
         lr_decay: float = 0.1,
+        min_good_fraction: float = 0.0,
+        lost_after: int = 3,
+        relocalise_keyframes: int = 3,
     ) -> None:
         if iterations < 0:
             raise ValueError(f"imap tracker: iterations must be >= 0, got {iterations}")
@@ -100,6 +112,10 @@ class ImapTracker(Tracker):
             raise ValueError(f"imap tracker: lr must be positive, got {lr}")
         if not 0 < lr_decay <= 1:
             raise ValueError(f"imap tracker: lr_decay must lie in (0, 1], got {lr_decay}")
+        if not 0 <= min_good_fraction <= 1:
+            raise ValueError(
+                f"imap tracker: min_good_fraction must lie in [0, 1], got {min_good_fraction}"
+            )
         self.iterations = int(iterations)
         self.n_pixels = int(n_pixels)
         self.lr = float(lr)
@@ -112,6 +128,9 @@ class ImapTracker(Tracker):
         self.n_coarse = n_coarse
         self.n_fine = n_fine
         self.lr_decay = float(lr_decay)
+        self.min_good_fraction = float(min_good_fraction)
+        self.lost_after = int(lost_after)
+        self.relocalise_keyframes = int(relocalise_keyframes)
         self._snapshot: tuple[Any, Any] | None = None
         self._version = -1
 
@@ -214,6 +233,13 @@ class ImapTracker(Tracker):
             return fail(
                 f"implausible jump from the prediction: {dist:.3f} m, {angle:.1f} deg "
                 f"(limits {self.max_translation} m, {self.max_rotation_deg} deg)",
+                loss1,
+                it,
+            )
+        if good < self.min_good_fraction:
+            return fail(
+                f"the frame does not fit the map: {100 * good:.0f}% of the pixels agree with it "
+                f"at the final pose (min_good_fraction {100 * self.min_good_fraction:.0f}%)",
                 loss1,
                 it,
             )

@@ -1,24 +1,40 @@
 """Starting the web UI next to a run (``ffusion run ... ui=web``) or on a saved map.
 
 Config keys (``conf/run.yaml``): ``ui`` (``none`` | ``web``) and the ``web`` block:
-``host`` (default 127.0.0.1), ``port`` (0 picks a free one), ``token`` (generated
-and printed when bound to anything but loopback), ``head`` (label head used for
-overlays), ``overlay_width``, ``frame_delay_s`` (lockstep replay pace, so a person
-can click while it runs) and ``keep_open_s`` (seconds to keep serving the final
-map after the run; a negative value serves until Ctrl-C).
+``host`` (default 127.0.0.1), ``port`` (0 picks a free one), ``allowed_hosts``
+(further names the server is reached by, for the ``Host`` check), ``token_file``
+(a file holding the access token), ``head`` (label head used for overlays),
+``overlay_width``, ``frame_delay_s`` (lockstep replay pace, so a person can click
+while it runs) and ``keep_open_s`` (seconds to keep serving the final map after
+the run; a negative value serves until Ctrl-C).
 
 ``ffusion label map=PATH ui=web`` (``conf/label.yaml``) takes the same ``host``,
-``port``, ``token``, ``overlay_width`` and ``keep_open_s`` (default -1: until
-Ctrl-C); its overlays are always the semantic head's (:class:`LabelUI`).
+``port``, ``allowed_hosts``, ``token_file``, ``overlay_width`` and ``keep_open_s``
+(default -1: until Ctrl-C); its overlays are always the semantic head's (:class:`LabelUI`).
+
+The access token is never part of the config (Hydra writes the config into the
+output directory's ``.hydra/`` and runs store it in ``map.pt``; a command line is
+visible to every user of the machine): it comes from the file ``web.token_file``,
+else from the environment variable ``FFUSION_WEB_TOKEN``, else it is generated.
+``web.token`` is refused, on the command line before Hydra writes anything
+(:func:`check_web_overrides`) and in a config file when the UI starts.
 """
 
 from __future__ import annotations
 
+import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 UI_CHOICES = ("none", "web")
+#: Environment variable holding the web UI's access token.
+TOKEN_ENV = "FFUSION_WEB_TOKEN"
+_TOKEN_HELP = (
+    f"put the token into the environment variable {TOKEN_ENV} or into a file named by "
+    "web.token_file=PATH, or leave both unset to have one generated and printed"
+)
 
 
 def _get(node: Any, key: str, default: Any) -> Any:
@@ -38,20 +54,122 @@ def check_ui_choice(ui: Any) -> str:
     return name
 
 
+def _token_in_config_message(value: Any) -> str:
+    if value == "":
+        return (
+            "web.token='' is refused: the web UI always requires an access token "
+            f"(an empty one would switch authentication off); {_TOKEN_HELP}"
+        )
+    return (
+        "web.token is not accepted: a token in the config is written in plain text into "
+        f".hydra/config.yaml and map.pt and shows in the process list; {_TOKEN_HELP}"
+    )
+
+
+def check_web_overrides(overrides: Sequence[str]) -> None:
+    """Refuse ``web.token=...`` on the command line, before Hydra saves the overrides.
+
+    Raises:
+        ValueError: An override sets ``web.token`` (the message says where the token goes).
+    """
+    for ov in overrides:
+        key, sep, value = ov.partition("=")
+        key = key.lstrip("+~")
+        if sep and key == "web.token" and value not in ("null", "~"):
+            raise ValueError(_token_in_config_message(value.strip("'\"")))
+        if sep and key == "web" and "token:" in value.replace(" ", ""):  # web={token: ...}
+            raise ValueError(_token_in_config_message(None))
+
+
+def redact_saved_config(secret: str, out_dir: str | Path | None = None) -> list[Path]:
+    """Replace ``secret`` by ``<redacted>`` in the config files Hydra saved for this job.
+
+    Args:
+        secret: The text to remove (ignored when shorter than 4 characters: too likely
+            to match something else).
+        out_dir: The job's output directory; None = Hydra's runtime output directory.
+
+    Returns:
+        The files rewritten.
+    """
+    if out_dir is None:
+        from ffframework.viz.rerun_viz import hydra_output_dir
+
+        out_dir = hydra_output_dir()
+    if out_dir is None or len(secret) < 4:
+        return []
+    changed = []
+    for name in ("config.yaml", "overrides.yaml", "hydra.yaml"):
+        path = Path(out_dir) / ".hydra" / name
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            continue
+        if secret in text:
+            path.write_text(text.replace(secret, "<redacted>"), encoding="utf-8")
+            changed.append(path)
+    return changed
+
+
+def web_token(web: Any, environ: Any = None) -> str | None:
+    """The access token the user chose: ``web.token_file``, else ``FFUSION_WEB_TOKEN``.
+
+    Args:
+        web: The ``web`` config block.
+        environ: The environment (default ``os.environ``).
+
+    Returns:
+        The token, or None to have one generated.
+
+    Raises:
+        ValueError: ``web.token`` is set (the config is saved in plain text; the saved
+            copies are redacted first), the token file cannot be read, or the token is
+            unusable (empty, short, odd characters).
+    """
+    from ffframework.ui.server import check_token
+
+    environ = os.environ if environ is None else environ
+    value = web.get("token") if web is not None and hasattr(web, "get") else None
+    if value is not None:
+        redact_saved_config(str(value))
+        raise ValueError(_token_in_config_message(value))
+    token_file = _get(web, "token_file", None)
+    if token_file:
+        path = Path(str(token_file)).expanduser()
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"web.token_file: cannot read the token from {path}: {exc}") from exc
+        return check_token(lines[0].strip() if lines else "", f"the token in {path}")
+    if TOKEN_ENV in environ:
+        return check_token(environ[TOKEN_ENV], TOKEN_ENV)
+    return None
+
+
 def start_web_ui(session: Any, web: Any) -> Any:
-    """Serve ``session`` with the ``web`` block's host, port and token; prints the address.
+    """Serve ``session`` with the ``web`` block's settings; prints the address with the token.
 
     Returns:
         The started :class:`ffframework.ui.server.WebUI`.
+
+    Raises:
+        SystemExit: The token or ``web.allowed_hosts`` is unusable (a one-line message).
     """
     from ffframework.ui.server import WebUI
 
-    ui = WebUI(
-        session,
-        host=str(_get(web, "host", "127.0.0.1")),
-        port=int(_get(web, "port", 8765)),
-        token=_get(web, "token", None),
-    ).start()
+    hosts = _get(web, "allowed_hosts", ())
+    if isinstance(hosts, str):
+        hosts = [hosts]
+    try:
+        ui = WebUI(
+            session,
+            host=str(_get(web, "host", "127.0.0.1")),
+            port=int(_get(web, "port", 8765)),
+            token=web_token(web),
+            allowed_hosts=[str(h) for h in hosts],
+        ).start()
+    except ValueError as exc:
+        raise SystemExit(f"ffusion web UI: {exc}") from None
     print(f"ffusion web UI: {ui.url}", flush=True)
     return ui
 

@@ -28,7 +28,12 @@ from typing import Any
 import numpy as np
 
 from ffframework.datasets.clicks import Click
-from ffframework.labels.offline import RelabelSettings, add_clicks, train_semantic_head
+from ffframework.labels.offline import (
+    RelabelSettings,
+    TrainingCancelled,
+    add_clicks,
+    train_semantic_head,
+)
 from ffframework.ui.session import LiveSession, SessionError, SessionState, validate_click
 from ffframework.ui.system_session import _png, _uint8, blend_overlay, render_overlay_labels
 from ffframework.viz.mapfile import MapKeyframe, SavedMap
@@ -74,6 +79,9 @@ class MapSession(LiveSession):
         wait_s: Save and export first wait this long for training in progress to finish.
         modified: The map was changed before the session (e.g. clicks from a file), so
             it counts as unsaved from the start.
+        max_pending: Clicks that may wait for training at once; more are refused (429).
+        max_history: Trained states kept for *Undo* (each a copy of the network); older
+            clicks can no longer be undone.
 
     Raises:
         ValueError: The map has no keyframes.
@@ -92,6 +100,8 @@ class MapSession(LiveSession):
         chunk: int = 65536,
         wait_s: float = 300.0,
         modified: bool = False,
+        max_pending: int = 16,
+        max_history: int = 16,
     ) -> None:
         if not saved_map.keyframes:
             raise ValueError(f"{saved_map.path}: the map has no keyframes to label")
@@ -110,6 +120,8 @@ class MapSession(LiveSession):
         self.points = points
         self.chunk = int(chunk)
         self.wait_s = float(wait_s)
+        self.max_pending = max(1, int(max_pending))
+        self.max_history = max(1, int(max_history))
         self._keyframes: dict[int, MapKeyframe] = {
             int(kf.frame_index): kf for kf in saved_map.keyframes
         }
@@ -146,6 +158,8 @@ class MapSession(LiveSession):
                 click, base = self._queue[0], self._history[-1]
             try:
                 trained, error = self._train(base, click), None
+            except TrainingCancelled:
+                return  # closing: the half-trained copy is dropped
             except Exception as exc:  # reported on the page; the click is dropped
                 log.exception("training click %s failed", click)
                 trained, error = None, exc
@@ -154,6 +168,8 @@ class MapSession(LiveSession):
                     self._queue.pop(0)
                     if trained is not None:
                         self._history.append(trained)
+                        # bounded: the oldest states go (their clicks stay, undo stops there)
+                        del self._history[: max(0, len(self._history) - 1 - self.max_history)]
                     else:
                         self._messages.append(
                             f"click {click.cls!r} on keyframe {click.frame} dropped: {error}"
@@ -171,7 +187,7 @@ class MapSession(LiveSession):
             clicks=[dict(c) for c in base.clicks],
         )
         add_clicks(work, [click])
-        losses = train_semantic_head(work, self.settings, self.seed)
+        losses = train_semantic_head(work, self.settings, self.seed, lambda: self._closed)
         return _Published(
             work.scene, tuple(work.class_names), tuple(dict(c) for c in work.clicks), tuple(losses)
         )
@@ -193,14 +209,19 @@ class MapSession(LiveSession):
         with self._cond:
             return bool(self._queue) or self._history[-1] is not self._saved
 
-    def close(self) -> None:
-        """Stop the worker (after the training in progress) and wait for a render in progress."""
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop the worker promptly: the training in progress stops at its next step.
+
+        A render in progress is not waited for beyond ``timeout`` seconds: it works on a
+        published state that nothing changes any more, and its thread does not keep the
+        process alive.
+        """
         with self._cond:
             self._closed = True
             self._cond.notify_all()
-        self._worker.join()
-        with self._render_lock:
-            pass
+        self._worker.join(timeout)
+        if self._render_lock.acquire(timeout=timeout):
+            self._render_lock.release()
 
     # ------------------------------------------------------------------ helpers
 
@@ -326,20 +347,28 @@ class MapSession(LiveSession):
         """Accept a click; it is trained in the background (see :attr:`training`).
 
         Raises:
-            SessionError: Empty name, unknown keyframe, pixel outside the image, a full
-                semantic head, or a closed session; nothing changes.
+            SessionError: Empty name, unknown keyframe, pixel outside the image (4xx), a
+                full semantic head or a closed session (409), too many clicks waiting for
+                training (429); nothing changes.
         """
         name = validate_click(self, keyframe, u, v, cls)
         click = Click(int(keyframe), float(u), float(v), name)
         with self._cond:
             if self._closed:
                 raise SessionError("the session is closed", status=409)
+            if len(self._queue) >= self.max_pending:
+                raise SessionError(
+                    f"{len(self._queue)} clicks are still waiting for training; "
+                    "click again when they are trained",
+                    status=429,
+                )
             names = self._pending_names(self._history[-1].class_names)
             limit = getattr(self.map.scene, "max_classes", None)
             if name not in names and limit is not None and len(names) >= int(limit):
                 raise SessionError(
                     f"the map's semantic head is full ({limit} classes); "
-                    f"click an existing class ({', '.join(names)})"
+                    f"click an existing class ({', '.join(names)})",
+                    status=409,
                 )
             self._queue.append(click)
             self._view = click.frame
@@ -363,7 +392,9 @@ class MapSession(LiveSession):
                 rec = dict(self._history.pop().clicks[-1])
             else:
                 raise SessionError(
-                    "there is no click to undo (the map's own clicks are kept)", status=409
+                    "there is no click to undo (the map's own clicks are kept, and only the "
+                    f"last {self.max_history} clicks of the page can be undone)",
+                    status=409,
                 )
             self._version += 1
             self._cond.notify_all()

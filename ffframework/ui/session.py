@@ -9,6 +9,7 @@ which implementations route to the same API as scripted clicks.
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -129,13 +130,18 @@ def validate_click(session: LiveSession, keyframe: int, u: float, v: float, cls:
     """Common checks of a click before it reaches a session; returns the stripped class name.
 
     Raises:
-        SessionError: Empty class name, unknown keyframe or pixel outside the image.
+        SessionError: Empty class name, one with control characters or longer than 64
+            characters (400), unknown keyframe (404), non-finite coordinates or pixel
+            outside the image (400).
     """
+    from ffframework.datasets.clicks import class_name_problem
+
+    problem = class_name_problem(cls)
+    if problem is not None:
+        raise SessionError(problem)
     name = cls.strip()
-    if not name:
-        raise SessionError("class name must not be empty")
-    if len(name) > 64:
-        raise SessionError("class name must be at most 64 characters")
+    if not (math.isfinite(u) and math.isfinite(v)):
+        raise SessionError(f"pixel coordinates must be finite numbers, got ({u}, {v})")
     width, height = session.image_size(keyframe)
     if not (0 <= u < width and 0 <= v < height):
         raise SessionError(

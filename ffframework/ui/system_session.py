@@ -115,6 +115,7 @@ class SystemSession(LiveSession):
         export_dir: Where "Export mesh" writes (``mesh.ply``, ``points.ply``, ``classes.json``).
         overlay_width: Width of rendered overlays in pixels (height keeps the aspect).
         overlay_interval_s: A view's overlay is re-rendered at most this often.
+        max_clicks: Clicks the page may add in this session (more are refused with 429).
     """
 
     def __init__(
@@ -126,8 +127,12 @@ class SystemSession(LiveSession):
         export_dir: str | Path = "export",
         overlay_width: int = 160,
         overlay_interval_s: float = 0.5,
+        max_clicks: int = 1000,
     ) -> None:
         self.system = system
+        self.max_clicks = int(max_clicks)
+        self._clicks_added = 0
+        self._click_lock = threading.Lock()
         self.head_name = head
         self.frames_total = frames_total
         self.map_path = Path(map_path)
@@ -166,15 +171,16 @@ class SystemSession(LiveSession):
             self.running = False
             self._version += 1
 
-    def close(self) -> None:
-        """Stop rendering overlays: waits for a render in progress, later requests get the last one.
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop rendering overlays: later requests get the last one.
 
-        Called before the server stops, so no torch work is left running in a
-        request thread when the process exits.
+        Called before the server stops, so that no torch work is left running in a
+        request thread when the process exits; a render in progress (one small
+        overlay) is waited for, at most ``timeout`` seconds, so Ctrl-C stays prompt.
         """
         self._closed = True
-        with self._render_lock:
-            pass
+        if self._render_lock.acquire(timeout=timeout):
+            self._render_lock.release()
 
     # ------------------------------------------------------------------ LiveSession
 
@@ -295,13 +301,43 @@ class SystemSession(LiveSession):
         ids, counts = np.unique(labels[labels >= 0], return_counts=True)
         return {names[i]: int(c) for i, c in zip(ids, counts, strict=True) if i < len(names)}
 
+    def _class_limit(self) -> int | None:
+        limit = getattr(self.system.scene, "max_classes", None)
+        return None if limit is None else int(limit)
+
     def add_click(self, keyframe: int, u: float, v: float, cls: str) -> dict[str, Any]:
-        """Route the click to the system (same API as scripted clicks)."""
+        """Route the click to the system (same API as scripted clicks).
+
+        Raises:
+            SessionError: Unknown keyframe (404); a new class while the scene's semantic
+                head already holds ``max_classes`` classes (409: the run goes on); more
+                than ``max_clicks`` clicks (429); a click the system refuses (400).
+        """
         self._keyframe(keyframe)
-        try:
-            rec = self.system.add_keyframe_click(int(keyframe), float(u), float(v), cls)
-        except ValueError as exc:
-            raise SessionError(str(exc)) from exc
+        with self._click_lock:  # one click at a time: the class-limit check and the add agree
+            if self._clicks_added >= self.max_clicks:
+                raise SessionError(
+                    f"this session already added {self.max_clicks} clicks; no more are taken",
+                    status=429,
+                )
+            names = list(self.system.state.class_names)
+            pending = getattr(self.system, "_pending_clicks", None) or []
+            names += [c[3] for c in list(pending) if c[3] not in names]
+            limit = self._class_limit()
+            if cls not in names and limit is not None and len(names) >= limit:
+                raise SessionError(
+                    f"the scene's semantic head is full ({limit} classes, scene.max_classes); "
+                    f"click an existing class ({', '.join(names)}) or run with a larger "
+                    "scene.max_classes",
+                    status=409,
+                )
+            try:
+                rec = self.system.add_keyframe_click(int(keyframe), float(u), float(v), cls)
+            except ValueError as exc:
+                # the system's own class-limit check (ClassLimitError) is a conflict too
+                full = type(exc).__name__ == "ClassLimitError"
+                raise SessionError(str(exc), status=409 if full else 400) from exc
+            self._clicks_added += 1
         with self._lock:
             self._version += 1
         return {
@@ -318,6 +354,8 @@ class SystemSession(LiveSession):
             rec = self.system.undo_click()
         except IndexError as exc:
             raise SessionError("there is no click to undo", status=409) from exc
+        with self._click_lock:
+            self._clicks_added = max(0, self._clicks_added - 1)
         with self._lock:
             self._version += 1
         return {"frame": rec.frame, "u": rec.u, "v": rec.v, "class": rec.cls}

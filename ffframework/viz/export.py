@@ -454,8 +454,14 @@ def export_map(
         summary["points"] = {"path": str(path), "points": len(pc.vertices), "source": points.source}
         summary["point_settings"] = asdict(points)
         log.info("export: %s (%d points)", path, len(pc.vertices))
-    (out / "classes.json").write_text(json.dumps(classes_table(m.class_names), indent=2) + "\n")
-    (out / "export.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # UTF-8 whatever the locale: class names may be any Unicode text
+    (out / "classes.json").write_text(
+        json.dumps(classes_table(m.class_names), indent=2, ensure_ascii=False) + "\n",
+        encoding="utf-8",
+    )
+    (out / "export.json").write_text(
+        json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8"
+    )
     return summary
 
 

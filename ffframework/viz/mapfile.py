@@ -1,15 +1,25 @@
 """A saved map opened for export and offline labelling (no front-end, no SLAM loop).
 
 The file format is :mod:`ffframework.slam.persistence`'s. The scene network and
-renderer are rebuilt from the map's resolved config exactly as the online
-system builds them (``renderer(feature_dim=k, latent_dim=h)``, ``encoder``,
+renderer are rebuilt as the online system builds them
+(``renderer(feature_dim=k, latent_dim=h)``, ``encoder``,
 ``scene(encoder, feature_dim=renderer.scene_feature_dim)``) with ``k`` taken from
 the file, so the (possibly heavy) feature front-end is never loaded.
+
+A map file is data, never code: each component is resolved by its group and the
+*registered option name* stored in the map
+(:func:`ffframework.plugins.registry.build_from_data`), its stored settings are
+checked against that option's structured config (unknown keys and wrong types are
+refused) and the implementation is the registry's, never a ``_target_`` read from the
+file. Maps of format version 1 (which stored only ``_target_``) open when that
+``_target_`` is the implementation of a registered option. Anything else is a
+one-line :class:`~ffframework.slam.persistence.MapFormatError`.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -156,52 +166,175 @@ class SavedMap:
         data["num_classes"] = int(getattr(self.scene, "num_classes", 0))
         data["class_names"] = list(self.class_names)
         data["clicks"] = [dict(c) for c in self.clicks]
+        comps = dict(data.get("components") or {})
+        for group in MAP_GROUPS:
+            name, settings = resolve_component(group, self.cfg[group])
+            comps[group] = {"option": name, "config": settings}
+        data["components"] = comps
         return data
+
+
+#: Components a saved map rebuilds, in build order.
+MAP_GROUPS = ("renderer", "encoder", "scene")
+
+
+def resolve_component(group: str, node: Any) -> tuple[str, dict[str, Any]]:
+    """``(option name, settings)`` of one component of a map config, checked.
+
+    ``node`` is ``{"option": name, "config": {...}}`` (format 2), or the settings
+    themselves with a ``_target_`` (format 1, or a run config), which must be the
+    implementation of a registered option of ``group``.
+
+    Raises:
+        ValueError: No registered option fits (the message names the problem).
+    """
+    from omegaconf import DictConfig, ListConfig, OmegaConf
+
+    from ffframework.plugins import registry
+
+    if isinstance(node, DictConfig | ListConfig):
+        node = OmegaConf.to_container(node, resolve=False)
+    if not isinstance(node, dict):
+        raise ValueError(f"the map's {group} entry is a {type(node).__name__}, not a mapping")
+    if "option" in node and "config" in node and set(node) <= {"option", "config"}:
+        name, settings = node["option"], node["config"]
+        if not isinstance(name, str):
+            raise ValueError(f"the map records no registered {group} option (option={name!r})")
+        if not isinstance(settings, dict):
+            raise ValueError(f"the map's {group} settings are not a mapping")
+        registry.get(group, name)  # UnknownPluginError lists the available names
+        return name, dict(settings)
+    target = node.get("_target_")
+    if not isinstance(target, str):
+        raise ValueError(f"the map's {group} entry names no option")
+    names = registry.options_with_target(group, target)
+    if not names:
+        raise ValueError(
+            f"the map's {group} names the implementation {target!r}, which is no registered "
+            f"{group} option ({', '.join(registry.available(group))}); refusing to run it"
+        )
+    for name in names:
+        try:
+            registry.check_config_fields(registry.get(group, name).spec.config, node, group)
+        except registry.PluginConfigError:
+            continue
+        return name, dict(node)
+    return names[0], dict(node)  # build_from_data reports why the settings do not fit
 
 
 def build_modules(
     cfg: Any, feature_dim: int, scene_feature_dim: int
 ) -> tuple[SceneNetwork, Renderer]:
-    """Build scene and renderer as the online system does, with ``k`` given."""
+    """Build scene and renderer as the online system does, with ``k`` given.
+
+    Every component is a registered option (:func:`resolve_component`), built with the
+    registry's implementation and the map's checked settings
+    (:func:`ffframework.plugins.registry.build_from_data`).
+
+    Args:
+        cfg: A map's config (:attr:`SavedMap.cfg`, or a run config): ``renderer``,
+            ``encoder`` and ``scene`` entries, ``latent_dim`` optionally.
+        feature_dim: ``k``, the rendered feature dimension.
+        scene_feature_dim: The feature dimension the scene network outputs.
+
+    Raises:
+        ValueError: A missing or unregistered component, or settings that do not fit.
+    """
     from ffframework.plugins import registry
 
-    for group in ("renderer", "encoder", "scene"):
+    for group in MAP_GROUPS:
         if _cfg_get(cfg, group) is None:
             raise ValueError(
                 f"the map's config has no {group!r} section; it was not written by `ffusion run`"
             )
-    latent_dim = _cfg_get(cfg, "latent_dim") or _cfg_get(cfg, "scene.hidden_dim", 256)
-    renderer = registry.build(
-        "renderer", cfg["renderer"], feature_dim=int(feature_dim), latent_dim=int(latent_dim)
+    parts = {g: resolve_component(g, cfg[g]) for g in MAP_GROUPS}
+    for group, (name, settings) in parts.items():  # all settings first, then derived values
+        registry.check_config_fields(registry.get(group, name).spec.config, settings, group)
+    latent_dim = _cfg_get(cfg, "latent_dim") or parts["scene"][1].get("hidden_dim") or 256
+    if not isinstance(latent_dim, int) or isinstance(latent_dim, bool) or latent_dim <= 0:
+        raise ValueError(f"the map's latent_dim must be a positive integer, got {latent_dim!r}")
+    name, settings = parts["renderer"]
+    renderer = registry.build_from_data(
+        "renderer", name, settings, feature_dim=int(feature_dim), latent_dim=int(latent_dim)
     )
     if int(renderer.scene_feature_dim) != int(scene_feature_dim):
         raise ValueError(
             f"the map's renderer wants a {renderer.scene_feature_dim}-dim scene feature but the "
             f"map stores {scene_feature_dim}; the config inside the map is inconsistent"
         )
-    encoder = registry.build("encoder", cfg["encoder"])
-    scene = registry.build(
-        "scene", cfg["scene"], encoder=encoder, feature_dim=int(scene_feature_dim)
+    name, settings = parts["encoder"]
+    encoder = registry.build_from_data("encoder", name, settings)
+    name, settings = parts["scene"]
+    scene = registry.build_from_data(
+        "scene", name, settings, encoder=encoder, feature_dim=int(scene_feature_dim)
     )
     return scene, renderer
+
+
+def _map_config(data: dict[str, Any]) -> Any:
+    """The map's config for :func:`build_modules`: components, ``latent_dim``, ``near``, ``far``.
+
+    Format 2 maps give their components (option names and settings); format 1 maps only
+    their config text, whose ``renderer``/``encoder``/``scene`` sections carry a
+    ``_target_``. The text is parsed as plain YAML data (``yaml.safe_load``); only the
+    component sections and the scalar settings are kept.
+    """
+    import yaml
+    from omegaconf import OmegaConf
+
+    text = data.get("config")
+    run: Any = {}
+    if isinstance(text, str):
+        try:
+            run = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f"the map's config text is not YAML ({type(exc).__name__})") from exc
+    elif isinstance(text, dict):
+        run = text
+    if not isinstance(run, dict):
+        run = {}
+    comps = data.get("components")
+    out: dict[str, Any] = {}
+    for group in MAP_GROUPS:
+        if isinstance(comps, dict):
+            if group not in comps:
+                raise ValueError(f"the map records no {group} component")
+            out[group] = comps[group]
+        elif group in run:
+            out[group] = run[group]
+    for key, default in (("near", 0.1), ("far", 6.0), ("latent_dim", None)):
+        value = run.get(key, default)
+        if value is not None and (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise ValueError(f"the map's {key} must be a number, got {value!r:.40}")
+        out[key] = value
+    if not 0 <= out["near"] < out["far"]:
+        raise ValueError(f"the map's near/far bounds {out['near']}/{out['far']} are invalid")
+    return OmegaConf.create(out)
 
 
 def load_saved_map(path: str | os.PathLike[str], device: str | torch.device = "cpu") -> SavedMap:
     """Open a map written by ``ffusion run`` (:func:`ffframework.slam.persistence.save_map`).
 
+    Nothing named by the file runs: the components are registered options
+    (:func:`build_modules`), and the file's checksum, fields and tensors are checked
+    (:func:`ffframework.slam.persistence.load_map`).
+
     Raises:
         FileNotFoundError: No such file.
-        ffframework.slam.persistence.MapFormatError: Not a map, or an incompatible version,
-            or weights that do not fit the config stored with them.
+        ffframework.slam.persistence.MapFormatError: Not a map, an incompatible version,
+            a corrupt or crafted file, an unregistered component, settings that do not fit
+            the option, or weights that do not fit the config stored with them.
     """
-    from omegaconf import OmegaConf
-
     from ffframework.slam.persistence import MapFormatError, load_map
 
     path = Path(path).expanduser()
     data = load_map(path)
     try:
-        cfg = OmegaConf.create(data["config"])
+        cfg = _map_config(data)
         scene, renderer = build_modules(
             cfg, int(data["feature_dim"]), int(data["scene_feature_dim"])
         )
@@ -209,9 +342,10 @@ def load_saved_map(path: str | os.PathLike[str], device: str | torch.device = "c
             scene.add_class()
         scene.load_state_dict(data["scene"])
         renderer.load_state_dict(data["renderer"])
-    except (KeyError, ValueError, RuntimeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - whatever a bad map makes a constructor raise
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         raise MapFormatError(
-            f"{path}: cannot rebuild the map's networks: {type(exc).__name__}: {exc}"
+            f"{path}: cannot rebuild the map's networks: {type(exc).__name__}: {first}"
         ) from exc
     scene.to(device).eval()
     renderer.to(device).eval()

@@ -1,24 +1,56 @@
-"""PLY writing with a per-vertex ``label`` property.
+r"""PLY writing with a per-vertex ``label`` property.
 
 Written here with numpy because open3d's triangle-mesh writer (legacy and tensor
 API, 0.18-0.20) silently drops custom vertex attributes, and its point-cloud
 writer stores colours as floats, which most viewers do not read. The files are
 standard binary PLY: ``x y z`` float, optional ``nx ny nz`` float, ``red green
 blue`` uchar, ``label`` int (``-1`` = no class), and ``vertex_indices`` faces for
-meshes; class names are stored as ``comment class <id> <name>`` header lines.
+meshes; class names are stored as ``comment class <id> <name>`` header lines (a
+name that is not plain printable ASCII, e.g. ``Stuhl-ä`` or one with a newline,
+is written as a JSON string, ``comment class 0 "Stuhl-\u00e4"``, so the header
+stays ASCII and one line per comment; ``classes.json`` of an export holds the
+names as they are).
 Any PLY reader (open3d, MeshLab, plyfile, trimesh) reads them; custom
 properties come through readers that keep them (``open3d.t.io.read_point_cloud``).
 """
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ffframework.viz.mesh import LabelledGeometry
+
+_PLAIN_NAME = re.compile(r"[!-~]+( [!-~]+)*")
+
+
+def encode_class_comment(name: str) -> str:
+    r"""The ``<name>`` part of a ``comment class`` header line: ASCII, one line.
+
+    Plain printable ASCII names (single spaces inside) are written as they are;
+    anything else as a JSON string with ``\uXXXX`` escapes.
+    """
+    if _PLAIN_NAME.fullmatch(name) and not name.startswith('"'):
+        return name
+    return json.dumps(name, ensure_ascii=True)
+
+
+def decode_class_comment(text: str) -> str:
+    """Inverse of :func:`encode_class_comment` (also reads files of earlier versions)."""
+    text = text.strip()
+    if text.startswith('"'):
+        try:
+            name = json.loads(text)
+        except ValueError:
+            name = None
+        if isinstance(name, str):
+            return name
+    return " ".join(text.split())
 
 
 def write_ply(path: str | os.PathLike[str], geom: LabelledGeometry) -> Path:
@@ -49,7 +81,9 @@ def write_ply(path: str | os.PathLike[str], geom: LabelledGeometry) -> Path:
 
     ply_type = {"<f4": "float", "u1": "uchar", "<i4": "int"}
     header = ["ply", "format binary_little_endian 1.0", "comment written by ffframework"]
-    header += [f"comment class {i} {name}" for i, name in enumerate(geom.class_names)]
+    header += [
+        f"comment class {i} {encode_class_comment(name)}" for i, name in enumerate(geom.class_names)
+    ]
     header.append(f"element vertex {n}")
     header += [f"property {ply_type[t]} {name}" for name, t in fields]
     faces = None
@@ -86,8 +120,8 @@ def read_ply(path: str | os.PathLike[str]) -> LabelledGeometry:
     """
     path = Path(path)
     data = path.read_bytes()
-    end = data.find(b"end_header\n")
-    if not data.startswith(b"ply\n") or end < 0:
+    end = data.find(b"\nend_header\n") + 1  # a line of its own (a class may be named so)
+    if not data.startswith(b"ply\n") or end <= 0:
         raise ValueError(f"{path}: not a PLY file")
     header = data[:end].decode("ascii").splitlines()
     if "format binary_little_endian 1.0" not in header:
@@ -101,7 +135,7 @@ def read_ply(path: str | os.PathLike[str]) -> LabelledGeometry:
     for line in header:
         parts = line.split()
         if parts[:2] == ["comment", "class"] and len(parts) >= 4:
-            names[int(parts[2])] = " ".join(parts[3:])
+            names[int(parts[2])] = decode_class_comment(line.split(None, 3)[3])
         elif parts[:1] == ["element"]:
             element = parts[1]
             if element == "vertex":

@@ -15,6 +15,7 @@ import json
 import warnings
 
 import pytest
+from spread import run_overrides
 
 from ffframework.cli.main import main as ffusion
 from ffframework.eval.summarize import main as summarize_main
@@ -46,7 +47,7 @@ SYSTEM = [
     "mapper.feature_rays_per_frame=50",
     "mapper.feature_weight=10",
     "eval.poses=gt",
-    "threads=1",
+    *run_overrides(),  # seed and threads: FFUSION_TEST_SEED / FFUSION_TEST_THREADS
 ]
 
 
@@ -85,33 +86,44 @@ SEMANTIC = "fused[dinov2_s14]/semantic_mlp"
 BASE = "feature_knn_2d[dinov2_s14]"
 
 
-def test_fused_system_beats_the_2d_baseline(specialization):
+@pytest.mark.score
+def test_fused_system_beats_the_2d_baseline(specialization, score):
     res, methods, _ = specialization
     # same clicks, same frames, same front-end: fusing the features into the map wins,
     # with the coverage clicks (before the part click) and after the part click
     before = {m: methods[m]["before_part"]["miou"] for m in (FUSED, BASE)}
-    assert before[FUSED] > before[BASE] + 0.08, before
-    assert methods[FUSED]["miou"] > methods[BASE]["miou"] + 0.04, res["miou"]
+    score("margin_before_part", before[FUSED] - before[BASE])
+    margin = score("margin_after_part", methods[FUSED]["miou"] - methods[BASE]["miou"])
+    assert before[FUSED] - before[BASE] > 0.08, before
+    assert margin > 0.04, res["miou"]
 
 
-def test_one_click_labels_instances_never_clicked(specialization):
+@pytest.mark.score
+def test_one_click_labels_instances_never_clicked(specialization, score):
     _, methods, _ = specialization
     # each object class has a second instance nobody clicked; scored on those pixels only
     unclicked = methods[FUSED]["before_part"]["unclicked"]
     recall = _recall(unclicked)
+    for cls in ("mug", "book", "ball"):  # every value is recorded before any is asserted
+        score(f"unclicked_recall[{cls}]", recall[cls])
+    base = methods[BASE]["before_part"]["unclicked"]["miou"]
+    score("unclicked_miou_margin", unclicked["miou"] - base)
     for cls in ("mug", "book", "ball"):
         assert recall[cls] > 0.2, (cls, recall)
-    assert unclicked["miou"] > methods[BASE]["before_part"]["unclicked"]["miou"]
+    assert unclicked["miou"] > base
 
 
-def test_part_click_splits_the_class(specialization):
+@pytest.mark.score
+def test_part_click_splits_the_class(specialization, score):
     _, methods, _ = specialization
     res = methods[FUSED]
     cm, classes = res["confusion_matrix"], res["classes"]
     handle, mug = classes.index("mug_handle"), classes.index("mug")
     # the handle pixels of every mug (the clicked one's and the others') take the new class
-    assert cm[handle][handle] > 0.5 * sum(cm[handle]), cm[handle]
-    assert cm[handle][handle] > 3 * cm[handle][mug], cm[handle]
+    share = score("handle_recall", cm[handle][handle] / max(sum(cm[handle]), 1))
+    ratio = score("handle_vs_mug_ratio", cm[handle][handle] / max(cm[handle][mug], 1))
+    assert share > 0.5, cm[handle]
+    assert ratio > 3, cm[handle]
 
 
 @pytest.mark.xfail(
@@ -119,17 +131,29 @@ def test_part_click_splits_the_class(specialization):
     reason="known gap (docs/results.md): one click on a thin handle in a 23x17-cell DINOv2 map "
     "also claims much of the mug bodies and other thin structures, so the split is not clean",
 )
-def test_part_split_is_clean(specialization):
+@pytest.mark.score
+def test_part_split_is_clean(specialization, score):
     _, methods, _ = specialization
     res = methods[FUSED]
     cm, classes = res["confusion_matrix"], res["classes"]
     handle, mug = classes.index("mug_handle"), classes.index("mug")
-    assert cm[mug][mug] > cm[mug][handle], cm[mug]  # the bodies stay mug
-    assert res["part"]["part_iou"] > 0.1, res["part"]
+    body_ratio = cm[mug][mug] / max(cm[mug][handle], 1)
+    part_iou = res["part"]["part_iou"]
+    score("mug_body_vs_handle_ratio", body_ratio)
+    score("part_iou", part_iou)
+    assert body_ratio > 1, cm[mug]  # the bodies stay mug
+    assert part_iou > 0.1, res["part"]
 
 
-def test_adding_a_class_mid_run_keeps_earlier_classes(specialization):
+@pytest.mark.score
+def test_adding_a_class_mid_run_keeps_earlier_classes(specialization, score):
     _, methods, _ = specialization
+    for m in (FUSED, SEMANTIC):  # every value is recorded before any is asserted
+        head = m.split("/")[-1]
+        for cls in ("table", "book", "ball"):
+            kept = methods[m]["part"]["kept"][cls]
+            score(f"kept[{head},{cls}]", -1.0 if kept is None else kept)
+            score(f"iou_after[{head},{cls}]", methods[m]["per_class_iou"][cls])
     for m in (FUSED, SEMANTIC):
         kept = methods[m]["part"]["kept"]
         # pixels of the earlier classes keep their class or go to the new part class
@@ -221,8 +245,9 @@ def test_submitit_local_sweep_and_summary(tmp_path, capsys):
     assert row["Mean"]["n"] == 2 and row["Mean"]["mean"] is not None
 
 
+@pytest.mark.score
 @pytest.mark.shared_data
-def test_labelfusion_shelf_is_scored_from_its_label_images(shared_data, tmp_path):
+def test_labelfusion_shelf_is_scored_from_its_label_images(shared_data, tmp_path, score):
     if not (shared_data / "labelfusion-shelf").is_dir():
         pytest.skip("labelfusion-shelf is absent from the shared data")
     out = tmp_path / "out"
@@ -242,7 +267,7 @@ def test_labelfusion_shelf_is_scored_from_its_label_images(shared_data, tmp_path
     m = res["results"][0]["methods"]["feature_knn_2d[efficientnet_lite0]"]
     assert res["results"][0]["classes"] == ["box", "straws", "background"]
     assert len(m["frames"]) == 4 and m["scored_pixels"] > 0.9 * 4 * 320 * 240
-    assert m["per_class_iou"]["box"] > 0.3
+    assert score("box_iou", m["per_class_iou"]["box"]) > 0.3
 
 
 def test_score_run_scores_a_finished_run_for_its_metrics(tmp_path):

@@ -11,6 +11,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from floats import assert_labels_agree
 
 from ffframework.cli.main import main
 
@@ -122,7 +123,7 @@ def test_export_labels_match_the_semantic_head(run_dir, tmp_path):
     assert len(verts) > 0
     labels = pc.point["label"].numpy().ravel()
     expected = query_field(m.scene, torch.from_numpy(verts)).semantics.argmax(-1).numpy()
-    assert np.array_equal(labels, expected)
+    assert_labels_agree(labels, expected)  # other batch shapes: near ties may flip
     classes = json.loads((out / "classes.json").read_text())
     assert [c["name"] for c in classes["classes"]] == m.class_names
 

@@ -14,6 +14,7 @@ import sys
 
 import pytest
 import torch
+from spread import TEST_SEED, TEST_THREADS
 
 from ffframework.cli.hydra_app import CONF_DIR
 from ffframework.plugins import registry
@@ -51,7 +52,7 @@ TINY = [
     # geometry and tracking are under test here: the default feature weight (10, chosen
     # for labelling) pulls this 64-wide trunk towards the 16-d features (ATE 4.5 vs 2.9 cm)
     "mapper.feature_weight=1",
-    "threads=1",
+    f"threads={TEST_THREADS}",  # FFUSION_TEST_THREADS
     "progress=false",
 ]
 
@@ -108,7 +109,7 @@ def lockstep_run():
     from ffframework.slam.loop import run_lockstep
 
     n = torch.get_num_threads()
-    cfg = compose([*SCENE, *TINY, "init_pose=gt"])
+    cfg = compose([*SCENE, *TINY, "init_pose=gt", f"seed={TEST_SEED}"])
     ds = registry.build("dataset", cfg.dataset)
     probe = [ds[i] for i in (0, 5, 10, 15)]
     system = build_system(cfg)
@@ -125,7 +126,8 @@ def lockstep_run():
     return system, ds, errors
 
 
-def test_tracked_trajectory_stays_close_to_ground_truth(lockstep_run):
+@pytest.mark.score
+def test_tracked_trajectory_stays_close_to_ground_truth(lockstep_run, score):
     from ffframework.slam.metrics import ate
 
     system, ds, _ = lockstep_run
@@ -135,15 +137,18 @@ def test_tracked_trajectory_stays_close_to_ground_truth(lockstep_run):
     assert len(good) == FRAMES - 1
     gt = torch.stack([ds[i].pose_gt for i in good])
     res = ate(poses[good].double(), gt)
-    assert res["rmse"] < 0.05, res
     # with init_pose=gt no alignment is needed either: the map lives in the dataset's frame
     raw = (poses[good, :3, 3].double() - gt[:, :3, 3]).norm(dim=1)
+    score("ate_rmse_m", res["rmse"])
+    score("max_raw_error_m", float(raw.max()))
+    assert res["rmse"] < 0.05, res
     assert float(raw.max()) < 0.1
 
 
-def test_rendered_depth_error_falls_over_the_run(lockstep_run):
+@pytest.mark.score
+def test_rendered_depth_error_falls_over_the_run(lockstep_run, score):
     _, _, errors = lockstep_run
-    assert errors[FRAMES - 1] < 0.8 * errors[0], errors
+    assert score("depth_error_ratio", errors[FRAMES - 1] / errors[0]) < 0.8, errors
 
 
 def test_corrupted_frame_does_not_corrupt_the_map(lockstep_run):

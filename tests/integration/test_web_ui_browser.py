@@ -64,6 +64,11 @@ def test_click_in_browser_reaches_running_system(scene: Path, tmp_path: Path):
         "progress=false",
         "mapper.bootstrap_iterations=60",
         "mapper.iterations=6",
+        # the page and the server are under test, not the map: a small, fast network
+        "scene.hidden_dim=64",
+        "renderer.n_coarse=12",
+        "renderer.n_fine=6",
+        "tracker.iterations=8",
         f"hydra.run.dir={out}",
     ]
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -86,6 +91,8 @@ def test_click_in_browser_reaches_running_system(scene: Path, tmp_path: Path):
             m = re.search(r"ffusion web UI: (http://\S+)", line)
             url = m.group(1) if m else None
         assert url, "no web UI address printed:\n" + "".join(log)
+        base, token = url.split("?token=")  # the printed address logs the browser in
+        auth = {"Authorization": f"Bearer {token}"}  # scripts send the token as a header
 
         clicks = json.loads((scene / "clicks.json").read_text())
         target = clicks[0]  # an interior pixel of an object on frame 0 (= keyframe 0)
@@ -103,6 +110,8 @@ def test_click_in_browser_reaches_running_system(scene: Path, tmp_path: Path):
             )
             page = browser.new_page(viewport={"width": 1200, "height": 700})
             page.goto(url)
+            # the token became an HttpOnly cookie: gone from the address, hidden from scripts
+            assert page.url == base and "token" not in page.evaluate("document.cookie")
             page.wait_for_selector("#strip img[data-keyframe='0']", timeout=60_000)
             page.click("#strip img[data-keyframe='0']")
             img = page.locator("#clickable")
@@ -126,7 +135,7 @@ def test_click_in_browser_reaches_running_system(scene: Path, tmp_path: Path):
             assert "added click 'my_object'" in status
 
             # the run's click list holds it, at the clicked pixel
-            state = httpx.get(url.split("?")[0] + "api/state", timeout=30).json()
+            state = httpx.get(base + "api/state", headers=auth, timeout=30).json()
             mine = [c for c in state["clicks"] if c["class"] == "my_object"]
             assert len(mine) == 1 and mine[0]["frame"] == 0
             assert abs(mine[0]["u"] - target["u"]) < 1.5 and abs(mine[0]["v"] - target["v"]) < 1.5
@@ -135,7 +144,7 @@ def test_click_in_browser_reaches_running_system(scene: Path, tmp_path: Path):
             counts: dict = {}
             for _ in range(60):
                 counts = httpx.get(
-                    url.split("?")[0] + "api/segmentation", params={"keyframe": 0}, timeout=120
+                    base + "api/segmentation", params={"keyframe": 0}, headers=auth, timeout=120
                 ).json()["counts"]
                 if counts.get("my_object", 0) > 0:
                     break
@@ -146,15 +155,24 @@ def test_click_in_browser_reaches_running_system(scene: Path, tmp_path: Path):
             page.screenshot(path=str(ARTIFACTS / "web_ui.png"))
             browser.close()
 
-        rc = proc.wait(timeout=240)
-        while not lines.empty():
-            log.append(lines.get())
+        try:  # generous: 14 paced frames take minutes on a loaded 2-core machine
+            rc = proc.wait(timeout=600)
+        finally:
+            while not lines.empty():
+                log.append(lines.get())
+            if proc.poll() is None:
+                print("run did not finish; its output:\n" + "".join(log))
         assert rc == 0, "".join(log)
         import torch
 
         saved = torch.load(out / "map.pt", map_location="cpu", weights_only=False)
         saved_classes = json.dumps(saved, default=str)
         assert "my_object" in saved_classes
+        # the token is in no file the run wrote (map, Hydra's saved config and overrides)
+        assert token not in saved_classes
+        for path in out.rglob("*"):
+            if path.is_file():
+                assert token.encode() not in path.read_bytes(), path
     finally:
         if proc.poll() is None:
             proc.kill()

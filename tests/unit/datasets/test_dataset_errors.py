@@ -55,11 +55,19 @@ def test_eight_bit_depth(tdm):
 
 
 def test_frame_without_valid_depth(tdm):
+    from ffframework.datasets.base import BadFrameError
+
     dio.write_image(tdm / "frame-000000.depth.png", np.zeros((48, 64), np.uint16))
-    with pytest.raises(ValueError, match="frame-000000.depth.png has no valid depth"):
-        ThreeDMatchDataset(path=str(tdm))
+    with pytest.raises(BadFrameError, match="frame-000000.depth.png has no valid depth"):
+        ThreeDMatchDataset(path=str(tdm), on_bad_frame="error")
+    # skip (the default): the dataset builds, the frame itself is refused when loaded
+    ds = ThreeDMatchDataset(path=str(tdm))
+    with pytest.raises(BadFrameError, match="frame-000000.depth.png has no valid depth") as info:
+        ds[0]
+    assert info.value.index == 0 and info.value.path.endswith("frame-000000.depth.png")
+    assert ds[1].depth.gt(0).any()
     # a wrong scale that puts everything beyond the truncation fails the same way, saying why
-    with pytest.raises(ValueError, match="depth_scale=1"):
+    with pytest.raises(ValueError, match="depth_scale=1.*not one bad frame"):
         ThreeDMatchDataset(path=str(tdm), first_frame=1, depth_scale=1.0, depth_trunc=10.0)
 
 

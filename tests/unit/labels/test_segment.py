@@ -4,6 +4,7 @@ from types import SimpleNamespace
 
 import pytest
 import torch
+from floats import assert_labels_agree
 from torch import nn
 
 from ffframework.interfaces import FieldOutput, Frame, Intrinsics, SceneNetwork
@@ -99,7 +100,7 @@ def test_one_render_serves_every_head_and_chunking_does_not_matter(field):
         heads, state.scene, state.renderer, INTR, kf.pose(), 0.1, 4.0, depth=kf.depth, chunk=7
     )
     for name in heads:
-        assert torch.equal(a[name], b[name])
+        assert_labels_agree(a[name], b[name])  # other chunking: near ties may flip
         assert ((a[name] >= 0) & (a[name] < 3)).all()
     # the scene stays in the mode it was in
     assert state.scene.training and state.renderer.training

@@ -83,11 +83,21 @@ def test_add_class_keeps_existing_logits_and_optimiser_keeps_working():
     opt = torch.optim.SGD(net.parameters(), lr=0.1)  # built before the click
     p = torch.randn(20, 3)
     before = net(p).semantics.detach().clone()
+    rows_before = net.sem_weight[:2].detach().clone()
+    bias_before = net.sem_bias[:2].detach().clone()
     new = net.add_class()
     assert new == 2 and net.num_classes == 3
     after = net(p).semantics
     assert after.shape == (20, 3)
-    assert torch.equal(after[:, :2], before)  # bit-identical
+    # the structure: the old classes' weight rows are untouched (same tensor values,
+    # no arithmetic in between, so exact equality is the property)
+    assert torch.equal(net.sem_weight[:2].detach(), rows_before)
+    assert torch.equal(net.sem_bias[:2].detach(), bias_before)
+    # the logits: a matmul with one more output column may take another float32
+    # kernel, so equal up to float32 rounding at the logits' scale
+    torch.testing.assert_close(
+        after[:, :2].detach(), before, rtol=1e-5, atol=1e-5 * float(before.abs().max())
+    )
     # training the new class moves its logit through the optimiser created earlier
     target = torch.full((20,), 2)
     old_row = net.sem_weight[2].detach().clone()

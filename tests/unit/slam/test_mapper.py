@@ -1,6 +1,7 @@
 import pytest
 import torch
 from conftest import look_pose, room_frame
+from spread import TEST_SEED
 
 from ffframework.plugins import registry
 from ffframework.slam.keyframes import EveryNKeyframePolicy
@@ -27,7 +28,7 @@ def _setup(k=K, **cfg):
         encoder=enc,
         feature_dim=renderer.scene_feature_dim,
     )
-    st = SlamState(scene, renderer, 0.1, 6.0, seed=0)
+    st = SlamState(scene, renderer, 0.1, 6.0, seed=TEST_SEED)
     settings = {
         "rays_per_frame": 128,
         "feature_rays_per_frame": 32,
@@ -49,14 +50,15 @@ def _err(st, kf):
     )
 
 
-def test_depth_error_falls_and_features_are_fitted():
+@pytest.mark.score
+def test_depth_error_falls_and_features_are_fitted(score):
     st, mapper = _setup()
     kf = st.add_keyframe(room_frame(0, look_pose(0, 0, 0)), look_pose(0, 0, 0), _features())
     before = _err(st, kf)
     first = mapper.bootstrap(5)
     last = mapper.bootstrap(80)
     after = _err(st, kf)
-    assert after < 0.5 * before, (before, after)
+    assert score("depth_error_ratio", after / before) < 0.5, (before, after)
     assert last["feature"] < first["feature"]
     assert {"depth", "feature", "loss", "steps"} <= set(last)
     assert st.counters["mapping_steps"] == 85 and st.map_version == 85

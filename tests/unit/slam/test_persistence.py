@@ -97,3 +97,168 @@ def test_incompatible_files_fail_clearly(tmp_path):
     wider = OnlineSystem(small_cfg(features=False))
     with pytest.raises(persistence.MapFormatError, match="front-end and renderer"):
         wider.load_map(path)
+
+
+# ---------------------------------------------------------------------- maps are data
+
+
+@pytest.fixture(scope="module")
+def saved_map(tmp_path_factory):
+    """One small map (two frames, a web token in its config), shared by the tests below."""
+    system = _run(2, web={"host": "0.0.0.0", "token": "s3cret-t0ken"})
+    return system.save_map(tmp_path_factory.mktemp("saved") / "map.pt")
+
+
+def _saved(tmp_path, saved_map):
+    import shutil
+
+    return shutil.copy(saved_map, tmp_path / "map.pt")
+
+
+def _resave(data, path):
+    """Write a crafted payload with a *valid* checksum: only the content checks can refuse it."""
+    payload = {k: v for k, v in data.items() if k not in ("format", "format_version", "checksum")}
+    return persistence.save_map(path, payload)
+
+
+def _one_line_error(path):
+    from ffframework.viz.mapfile import load_saved_map
+
+    with pytest.raises(persistence.MapFormatError) as info:
+        load_saved_map(path)
+    msg = str(info.value)
+    assert "\n" not in msg and str(path) in msg
+    return msg
+
+
+def test_map_records_registered_options_and_no_web_token(tmp_path, saved_map):
+    from ffframework.viz.mapfile import load_saved_map
+
+    path = _saved(tmp_path, saved_map)
+    assert b"s3cret-t0ken" not in path.read_bytes()
+    data = persistence.load_map(path)
+    assert "s3cret-t0ken" not in data["config"]
+    comps = data["components"]
+    assert comps["scene"]["option"] == "imap_mlp" and comps["renderer"]["option"] == "latent"
+    assert (
+        comps["scene"]["config"]["hidden_dim"] == 32 and "_target_" not in comps["scene"]["config"]
+    )
+    assert len(data["checksum"]["hex"]) == 64
+    m = load_saved_map(path)
+    assert type(m.scene).__name__ == "ImapMLP" and len(m.keyframes) >= 1
+
+
+@pytest.mark.parametrize(
+    "craft",
+    ["foreign_target", "unknown_option", "unknown_key", "wrong_type", "v1_foreign_target"],
+)
+def test_crafted_components_are_refused_and_nothing_runs(tmp_path, saved_map, craft):
+    import yaml
+
+    path = _saved(tmp_path, saved_map)
+    victim = tmp_path / "created_by_the_map.txt"
+    data = persistence.load_map(path)
+    scene = data["components"]["scene"]
+    if craft == "foreign_target":
+        scene["config"].update({"_target_": "builtins.open", "file": str(victim), "mode": "w"})
+        expect = "_target_"
+    elif craft == "unknown_option":
+        scene["option"] = "open"
+        expect = "unknown scene 'open'"
+    elif craft == "unknown_key":
+        scene["config"]["file"] = str(victim)
+        expect = "unknown setting 'file'"
+    elif craft == "wrong_type":
+        scene["config"]["hidden_dim"] = "32; import os"
+        expect = "hidden_dim: expected int"
+    else:  # an old-format map whose config names another callable
+        cfg = yaml.safe_load(data["config"])
+        cfg["scene"] = {"_target_": "builtins.open", "file": str(victim), "mode": "w"}
+        data["config"] = yaml.safe_dump(cfg)
+        del data["components"]
+        expect = "no registered scene option"
+    bad = _resave(data, tmp_path / "bad.pt")
+    if craft == "v1_foreign_target":
+        raw = torch.load(bad, weights_only=True)
+        raw.update(format_version=1)
+        raw.pop("checksum")
+        torch.save(raw, bad)
+    msg = _one_line_error(bad)
+    assert expect in msg, msg
+    assert not victim.exists()
+
+
+def test_old_format_maps_with_registered_targets_still_load(tmp_path, saved_map):
+    import yaml
+
+    from ffframework.viz.mapfile import load_saved_map
+
+    path = _saved(tmp_path, saved_map)
+    raw = torch.load(path, weights_only=True)
+    raw.update(format_version=1)
+    for key in ("checksum", "components"):
+        raw.pop(key)
+    assert (
+        yaml.safe_load(raw["config"])["scene"]["_target_"] == "ffframework.scene.imap_mlp.ImapMLP"
+    )
+    torch.save(raw, tmp_path / "v1.pt")
+    m = load_saved_map(tmp_path / "v1.pt")
+    assert type(m.scene).__name__ == "ImapMLP"
+    assert m.updated_payload()["components"]["scene"]["option"] == "imap_mlp"  # re-saved as v2
+
+
+def test_corrupt_map_files_are_one_line_errors(tmp_path, saved_map):
+    import random
+
+    path = _saved(tmp_path, saved_map)
+    blob = path.read_bytes()
+    rng = random.Random(13)
+    for i in range(8):  # flipped bytes anywhere: unreadable, or the checksum does not match
+        b = bytearray(blob)
+        at = rng.randrange(len(b) // 8, len(b) - 64)
+        for j in range(at, at + 4):
+            b[j] ^= 0xFF
+        (tmp_path / f"flip{i}.pt").write_bytes(bytes(b))
+        _one_line_error(tmp_path / f"flip{i}.pt")
+    (tmp_path / "trunc.pt").write_bytes(blob[: len(blob) // 2])
+    assert "not a readable" in _one_line_error(tmp_path / "trunc.pt")
+    (tmp_path / "text.pt").write_text("not a map\nat all\n")
+    assert "not a readable" in _one_line_error(tmp_path / "text.pt")
+    data = persistence.load_map(path)
+    data["keyframes"][0]["depth"][3, 4] = float("nan")  # re-saved with a valid checksum
+    assert "non-finite" in _one_line_error(_resave(data, tmp_path / "nan.pt"))
+    data = persistence.load_map(path)
+    data["scene"][next(iter(data["scene"]))].view(-1)[0] = float("inf")
+    assert "non-finite" in _one_line_error(_resave(data, tmp_path / "inf.pt"))
+
+
+def test_checksum_mismatch_is_named(tmp_path, saved_map):
+    path = _saved(tmp_path, saved_map)
+    raw = torch.load(path, weights_only=True)
+    raw["keyframes"][0]["depth"] += 0.5  # edited after saving, checksum kept
+    torch.save(raw, tmp_path / "edited.pt")
+    assert "checksum mismatch" in _one_line_error(tmp_path / "edited.pt")
+
+
+def test_stale_temp_files_are_removed_and_output_modes_agree(tmp_path, saved_map):
+    import os
+    import time
+
+    old = time.time() - 3600
+    stale = [tmp_path / ".map.pt.999999999.0a1b2c3d.tmp", tmp_path / ".map.pt.k2j4h5g6.tmp"]
+    keep = [
+        tmp_path / f".map.pt.{os.getpid()}.deadbeef.tmp",  # this process's own
+        tmp_path / ".notes.txt.999999999.0a1b2c3d.tmp",  # another file's
+        tmp_path / "map.pt.bak",
+    ]
+    for p in [*stale, *keep]:
+        p.write_bytes(b"x" * 1000)
+        os.utime(p, (old, old))
+    persistence.save_map(tmp_path / "map.pt", persistence.load_map(saved_map))
+    assert not any(p.exists() for p in stale)
+    assert all(p.exists() for p in keep)
+    persistence.write_json(tmp_path / "metrics.json", {"status": "ok"})
+    persistence.write_text(tmp_path / "note.txt", "x")
+    modes = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.glob("[!.]*") if p.suffix != ".bak"}
+    assert set(modes.values()) == {persistence.file_mode()}, modes
+    assert persistence.file_mode() & 0o044  # readable by the group/others as any output

@@ -3,6 +3,7 @@ import math
 import pytest
 import torch
 from conftest import INTR, RoomScene, look_pose, room_frame
+from spread import TEST_SEED
 
 from ffframework import geometry
 from ffframework.plugins import registry
@@ -19,7 +20,7 @@ def _state(scene=None):
         feature_dim=0,
         latent_dim=0,
     )
-    return SlamState(scene or RoomScene(), renderer, near=0.1, far=6.0, seed=0)
+    return SlamState(scene or RoomScene(), renderer, near=0.1, far=6.0, seed=TEST_SEED)
 
 
 def _dist(a, b):
@@ -46,7 +47,8 @@ def test_constant_velocity_extrapolates_in_time():
     assert torch.equal(constant_velocity_prediction([(0, 0.0, a)], 5.0), a)
 
 
-def test_recovers_pose_against_the_frozen_map():
+@pytest.mark.score
+def test_recovers_pose_against_the_frozen_map(score):
     st = _state()
     gt = look_pose(0.05, -0.02, 0.03, yaw_deg=3, pitch_deg=-2)
     # previous pose 4 cm / 3 deg off: the optimisation has to close the gap
@@ -58,6 +60,9 @@ def test_recovers_pose_against_the_frozen_map():
     res = tracker.track(frame, st)
     assert not res.diverged, res.message
     err = _dist(res.pose, gt)
+    score("translation_error_m", err[0])
+    score("rotation_error_deg", err[1])
+    score("good_fraction", -1.0 if res.good_fraction is None else res.good_fraction)
     assert err[0] < 0.012 and err[1] < 1.0, (err0, err)
     assert err[0] < err0[0] / 3
     assert res.good_fraction is not None and res.good_fraction > 0.8

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 from scene_fixture import fit_system, make_frames
+from spread import TEST_SEED, TEST_THREADS
 
 
 @pytest.fixture(autouse=True)
@@ -29,10 +30,10 @@ def fitted(frames):
     from pathlib import Path
 
     n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
+    torch.set_num_threads(TEST_THREADS)
+    torch.manual_seed(TEST_SEED)
     try:
-        system = fit_system(frames, steps=150)
+        system = fit_system(frames, steps=150, seed=TEST_SEED)
     finally:
         torch.set_num_threads(n)
     path = Path(tempfile.mkdtemp(prefix="ffusion-viz-")) / "map.pt"

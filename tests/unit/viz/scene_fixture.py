@@ -85,11 +85,11 @@ def make_frames(
     return frames
 
 
-def system_config(device: str = "cpu") -> dict:
+def system_config(device: str = "cpu", seed: int = 0) -> dict:
     """A tiny run config for :class:`ffframework.slam.system.OnlineSystem`."""
     return {
         "device": device,
-        "seed": 0,
+        "seed": seed,
         "features": True,
         "near": 0.2,
         "far": 3.0,
@@ -145,7 +145,7 @@ def fit_system(
     from ffframework.renderers.losses import feature_loss, geometric_loss
     from ffframework.slam.system import OnlineSystem
 
-    system = OnlineSystem(OmegaConf.create(system_config()))
+    system = OnlineSystem(OmegaConf.create(system_config(seed=seed)))
     st = system.state
     for f in frames:
         st.set_pose(f.index, f.pose_gt.float(), f.timestamp)

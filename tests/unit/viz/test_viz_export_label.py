@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from floats import assert_labels_agree
 from scene_fixture import object_click
 
 from ffframework.labels.offline import (
@@ -75,10 +76,11 @@ def test_loading_rejects_non_maps(tmp_path):
         load_saved_map(tmp_path / "missing.pt")
 
 
-def test_relabel_trains_only_the_semantic_head(labelled_map, fitted):
+@pytest.mark.score
+def test_relabel_trains_only_the_semantic_head(labelled_map, fitted, score):
     path, result = labelled_map
     assert result["class_names"] == ["red", "blue", "floor"]
-    assert result["losses"][-1] < 0.5 * result["losses"][0]
+    assert score("loss_ratio", result["losses"][-1] / result["losses"][0]) < 0.5
     before = load_saved_map(fitted[1])
     after = load_saved_map(path)
     assert after.class_names == ["red", "blue", "floor"] and len(after.clicks) == 3
@@ -134,7 +136,8 @@ def test_add_clicks_rejects_clicks_the_map_cannot_place(fitted):
         add_clicks(m, [Click(0, 40.5, 1.5, "x")])
 
 
-def test_export_writes_a_mesh_labelled_by_the_semantic_head(labelled_map, tmp_path):
+@pytest.mark.score
+def test_export_writes_a_mesh_labelled_by_the_semantic_head(labelled_map, tmp_path, score):
     import open3d as o3d
 
     path, _ = labelled_map
@@ -151,30 +154,33 @@ def test_export_writes_a_mesh_labelled_by_the_semantic_head(labelled_map, tmp_pa
     )
     field = query_field(m.scene, torch.from_numpy(verts.astype(np.float32)))
     expected = field.semantics.argmax(-1).numpy()
-    assert np.array_equal(labels, expected)
+    assert_labels_agree(labels, expected)  # other batch shapes: near ties may flip
     assert set(np.unique(labels)) <= {0, 1, 2} and len(np.unique(labels)) >= 2
     # the surface lies where the scene's surfaces are (a blurry, 150-step map: a few cm)
-    assert np.median(_box_distance(verts.astype(np.float64))) < 0.05
+    surface_m = float(np.median(_box_distance(verts.astype(np.float64))))
+    assert score("mesh_median_distance_m", surface_m) < 0.05
     assert summary["level_from"] == "surface"
     pts = o3d.t.io.read_point_cloud(str(tmp_path / "points.ply"))
     assert len(pts.point.positions) == summary["points"]["points"] > 100
     plabels = pts.point["label"].numpy().ravel()
     pfield = query_field(m.scene, torch.from_numpy(pts.point.positions.numpy().astype(np.float32)))
-    assert np.array_equal(plabels, pfield.semantics.argmax(-1).numpy())
+    assert_labels_agree(plabels, pfield.semantics.argmax(-1).numpy())
     classes = json.loads((tmp_path / "classes.json").read_text())
     assert [c["name"] for c in classes["classes"]] == ["red", "blue", "floor"]
 
 
-def test_rendered_depth_mesh_lies_on_the_scene_and_is_labelled(labelled_map):
+@pytest.mark.score
+def test_rendered_depth_mesh_lies_on_the_scene_and_is_labelled(labelled_map, score):
     path, _ = labelled_map
     m = load_saved_map(path)
     settings = MeshSettings(resolution=48, method="rendered_depth", view_stride=1)
     geom, info = mesh_from_map(m, settings)
     assert info["method"] == "rendered_depth" and info["views"] == 6  # 3 keyframes + 3 frames
     assert len(geom.triangles) > 100
-    assert np.median(_box_distance(geom.vertices.astype(np.float64))) < 0.05
+    surface_m = float(np.median(_box_distance(geom.vertices.astype(np.float64))))
+    assert score("mesh_median_distance_m", surface_m) < 0.05
     expected = query_field(m.scene, torch.from_numpy(geom.vertices)).semantics.argmax(-1).numpy()
-    assert np.array_equal(geom.labels, expected)
+    assert_labels_agree(geom.labels, expected)
     with pytest.raises(ValueError, match="mesh.method"):
         mesh_from_map(m, MeshSettings(method="poisson"))
 

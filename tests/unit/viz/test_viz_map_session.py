@@ -25,7 +25,7 @@ from scene_fixture import object_click
 pytest.importorskip("fastapi")  # the `ui` extra
 
 from ffframework.labels.offline import RelabelSettings, relabel  # noqa: E402
-from ffframework.ui.map_session import MapSession  # noqa: E402
+from ffframework.ui.map_session import MapSession, _Published  # noqa: E402
 from ffframework.ui.session import SessionError  # noqa: E402
 from ffframework.viz.mapfile import load_saved_map  # noqa: E402
 
@@ -154,7 +154,8 @@ def test_save_map_writes_the_relabelled_map_and_leaves_the_input(session, fitted
     offline = load_saved_map(path)
     relabel(offline, [red], RelabelSettings(steps=STEPS), seed=0)
     sd_web, sd_off = out.scene.state_dict(), offline.scene.state_dict()
-    assert all(torch.equal(sd_web[k], sd_off[k]) for k in sd_off)
+    for k in sd_off:  # the same steps, though the web session trains in its own thread
+        torch.testing.assert_close(sd_web[k], sd_off[k], rtol=1e-4, atol=1e-6)
     # pointed at the input file, it writes next to it instead
     other = MapSession(load_saved_map(path), map_path=path)
     try:
@@ -186,30 +187,130 @@ def test_export_writes_the_labelled_mesh(fitted, frames, tmp_path):
     assert "red" in json.dumps(classes)
 
 
-def test_server_over_a_map_session(session, frames):
-    from fastapi.testclient import TestClient
+TOKEN = "map-session-token-0123456789"
 
-    from ffframework.ui.server import create_app
 
-    client = TestClient(create_app(session))
-    st = client.get("/api/state").json()
-    assert st["keyframes"] == [0, 2, 4] and st["classes"] == [] and st["source"] == "map"
-    assert st["training"] is False
-    red = object_click(frames[2], 1, "red")
-    bad = client.post("/api/clicks", json={"keyframe": 2, "u": 41, "v": 1, "class": "red"})
-    assert bad.status_code == 400 and client.get("/api/state").json() == st
-    r = client.post("/api/clicks", json={"keyframe": 2, "u": red.u, "v": red.v, "class": "red"})
-    assert r.status_code == 200 and r.json()["class"] == "red"
-    assert client.get("/api/state").json()["classes"] == ["red"]
-    assert session.wait_idle(WAIT_S)
-    assert client.get("/api/state").json()["training"] is False
-    counts = client.get("/api/segmentation", params={"keyframe": 2}).json()["counts"]
-    assert counts.get("red", 0) > 0
-    r = client.get("/api/image/overlay.png", params={"keyframe": 2})
-    assert r.status_code == 200 and _png_size(r.content) == (40, 30)
-    assert client.get("/api/segmentation", params={"keyframe": 3}).status_code == 404
-    assert client.delete("/api/clicks/last").json()["class"] == "red"
-    assert client.get("/api/state").json()["classes"] == []
+def test_server_over_a_map_session(fitted, frames, tmp_path):
+    """Real HTTP against uvicorn: a click with a non-ASCII class name, then the export."""
+    import httpx
+
+    from ffframework.ui.server import WebUI
+    from ffframework.viz.export import MeshSettings, PointSettings
+    from ffframework.viz.ply import read_ply
+
+    s = MapSession(
+        load_saved_map(fitted[1]),
+        RelabelSettings(steps=30),
+        export_dir=tmp_path / "exp",
+        overlay_width=20,
+        mesh=MeshSettings(resolution=24),
+        points=PointSettings(downscale=4),
+    )
+    ui = WebUI(s, port=0, token=TOKEN).start()
+    try:
+        with httpx.Client(
+            base_url=ui.base_url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=WAIT_S
+        ) as client:
+            st = client.get("/api/state").json()
+            assert st["keyframes"] == [0, 2, 4] and st["classes"] == [] and st["source"] == "map"
+            assert st["training"] is False
+            red = object_click(frames[2], 1, "Stuhl-ä")
+            click = {"keyframe": 2, "u": red.u, "v": red.v, "class": "Stuhl-ä"}
+            bad = client.post("/api/clicks", json={**click, "u": 41})
+            assert bad.status_code == 400 and client.get("/api/state").json() == st
+            bad = client.post("/api/clicks", json={**click, "class": "Stuhl\nä"})
+            assert bad.status_code == 400 and "control character" in bad.json()["detail"]
+            r = client.post("/api/clicks", json=click)
+            assert r.status_code == 200 and r.json()["class"] == "Stuhl-ä"
+            assert client.get("/api/state").json()["classes"] == ["Stuhl-ä"]
+            assert s.wait_idle(WAIT_S)
+            assert client.get("/api/state").json()["training"] is False
+            counts = client.get("/api/segmentation", params={"keyframe": 2}).json()["counts"]
+            assert counts.get("Stuhl-ä", 0) > 0
+            r = client.get("/api/image/overlay.png", params={"keyframe": 2})
+            assert r.status_code == 200 and _png_size(r.content) == (40, 30)
+            assert client.get("/api/segmentation", params={"keyframe": 3}).status_code == 404
+            r = client.post("/api/export")
+            assert r.status_code == 200, r.text
+            assert r.json()["path"] == str(tmp_path / "exp" / "mesh.ply")
+            classes = json.loads((tmp_path / "exp" / "classes.json").read_text(encoding="utf-8"))
+            assert [c["name"] for c in classes["classes"]] == ["Stuhl-ä"]
+            assert read_ply(tmp_path / "exp" / "mesh.ply").class_names == ("Stuhl-ä",)
+            assert read_ply(tmp_path / "exp" / "points.ply").class_names == ("Stuhl-ä",)
+            assert client.delete("/api/clicks/last").json()["class"] == "Stuhl-ä"
+            assert client.get("/api/state").json()["classes"] == []
+    finally:
+        s.close()
+        ui.stop()
+
+
+def _gated(session):
+    """Make the session's training wait for the returned event (fast, without training)."""
+    gate = threading.Event()
+
+    def train(base, click):
+        assert gate.wait(WAIT_S)
+        return _Published(
+            base.scene,
+            (*base.class_names, *([click.cls] if click.cls not in base.class_names else [])),
+            (*base.clicks, click.to_dict()),
+        )
+
+    session._train = train
+    return gate
+
+
+def test_click_queue_is_bounded(fitted, tmp_path):
+    s = MapSession(load_saved_map(fitted[1]), map_path=tmp_path / "m.pt", max_pending=2)
+    gate = _gated(s)
+    try:
+        s.add_click(0, 1.0, 1.0, "a")
+        s.add_click(0, 2.0, 1.0, "a")
+        with pytest.raises(SessionError, match="2 clicks are still waiting") as err:
+            s.add_click(0, 3.0, 1.0, "a")
+        assert err.value.status == 429 and len(s.state().clicks) == 2
+        gate.set()
+        assert s.wait_idle(WAIT_S)
+        s.add_click(0, 3.0, 1.0, "a")  # accepted again once trained
+        assert s.wait_idle(WAIT_S) and len(s.state().clicks) == 3
+    finally:
+        gate.set()
+        s.close()
+
+
+def test_undo_history_is_bounded(fitted, tmp_path):
+    s = MapSession(load_saved_map(fitted[1]), map_path=tmp_path / "m.pt", max_history=2)
+    _gated(s).set()
+    try:
+        for i in range(5):
+            s.add_click(0, 1.0 + i, 1.0, f"c{i % 2}")
+            assert s.wait_idle(WAIT_S)
+        assert len(s._history) == 3  # the oldest kept state and the last two clicks
+        assert s.undo_click()["u"] == 5.0 and s.undo_click()["u"] == 4.0
+        with pytest.raises(SessionError, match="only the last 2 clicks") as err:
+            s.undo_click()
+        assert err.value.status == 409
+        assert [c["u"] for c in s.state().clicks] == [1.0, 2.0, 3.0]
+    finally:
+        s.close()
+
+
+def test_class_over_the_limit_is_refused_with_409(fitted, tmp_path):
+    m = load_saved_map(fitted[1])
+    m.scene.max_classes = 1  # this copy only
+    s = MapSession(m, map_path=tmp_path / "m.pt")
+    gate = _gated(s)
+    try:
+        s.add_click(0, 1.0, 1.0, "mug")
+        with pytest.raises(SessionError, match="semantic head is full \\(1 classes\\)") as err:
+            s.add_click(0, 2.0, 1.0, "bowl")
+        assert err.value.status == 409 and s.state().classes == ["mug"]
+        s.add_click(0, 2.0, 1.0, "mug")  # an existing class still works
+        gate.set()
+        assert s.wait_idle(WAIT_S) and len(s.state().clicks) == 2
+    finally:
+        gate.set()
+        s.close()
 
 
 def test_label_ui_web_starts_and_exits(fitted, tmp_path, capsys):
@@ -227,7 +328,8 @@ def test_label_ui_web_starts_and_exits(fitted, tmp_path, capsys):
         f"hydra.run.dir={tmp_path / 'h'}",
     ]
     assert main(args) == 0
-    assert re.search(r"ffusion web UI: http://127\.0\.0\.1:\d+/", capsys.readouterr().out)
+    out = capsys.readouterr().out
+    assert re.search(r"ffusion web UI: http://127\.0\.0\.1:\d+/\?token=[\w-]{16,}\n", out), out
     assert _sha(path) == digest and not (tmp_path / "lab" / "map.pt").exists()
     assert main([*args[:2], "ui=tk", *args[3:]]) == 1
     assert "ui='tk' is not known; choose one of none, web" in capsys.readouterr().err
@@ -262,7 +364,7 @@ def test_label_ui_web_command_serves_until_ctrl_c(fitted, frames, tmp_path):
         f"out={tmp_path / 'lab'}",
         f"hydra.run.dir={tmp_path / 'h'}",
     ]
-    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env = dict(os.environ, OMP_NUM_THREADS="1", FFUSION_WEB_TOKEN=TOKEN)
     proc = subprocess.Popen(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
     )
@@ -280,9 +382,15 @@ def test_label_ui_web_command_serves_until_ctrl_c(fitted, frames, tmp_path):
             m = re.search(r"ffusion web UI: (http://\S+)", log[-1])
             url = m.group(1) if m else None
         assert url, "no web UI address printed:\n" + "".join(log)
-        state = httpx.get(url + "api/state", timeout=30).json()
+        base, token = url.split("?token=")
+        assert token == TOKEN  # the environment's token
+        assert httpx.get(base + "api/state", timeout=30).status_code == 401
+        auth = {"Authorization": f"Bearer {TOKEN}"}
+        state = httpx.get(base + "api/state", headers=auth, timeout=30).json()
         assert state["classes"] == ["blue_box"] and state["keyframes"] == [0, 2, 4]
-        rgb = httpx.get(url + "api/image/rgb.png", params={"keyframe": 4}, timeout=30)
+        rgb = httpx.get(
+            base + "api/image/rgb.png", params={"keyframe": 4}, headers=auth, timeout=30
+        )
         assert rgb.status_code == 200 and _png_size(rgb.content) == (40, 30)
         proc.send_signal(signal.SIGINT)  # Ctrl-C
         rc = proc.wait(timeout=60)
@@ -290,6 +398,74 @@ def test_label_ui_web_command_serves_until_ctrl_c(fitted, frames, tmp_path):
             log.append(lines.get())
         assert rc == 0, "".join(log)
         assert "not saved" in "".join(log)  # the file's clicks were trained in, not saved
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert not (tmp_path / "lab" / "map.pt").exists()
+    saved = [p for p in (tmp_path / "h").rglob("*") if p.is_file()]
+    assert any(p.name == "config.yaml" for p in saved), saved
+    for p in saved:  # Hydra's saved config and overrides never hold the token
+        assert TOKEN.encode() not in p.read_bytes(), p
+
+
+def test_ctrl_c_stops_label_ui_web_while_a_click_is_training(fitted, frames, tmp_path):
+    """SIGINT does not wait for the training in progress (here: a million steps)."""
+    import httpx
+
+    _, path = fitted
+    cmd = [
+        sys.executable,
+        "-m",
+        "ffframework.cli.main",
+        "label",
+        f"map={path}",
+        "ui=web",
+        "web.port=0",
+        "train.steps=1000000",
+        f"out={tmp_path / 'lab'}",
+        f"hydra.run.dir={tmp_path / 'h'}",
+    ]
+    env = dict(os.environ, OMP_NUM_THREADS="1", FFUSION_WEB_TOKEN=TOKEN)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+    )
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=_reader, args=(proc.stdout, lines), daemon=True).start()
+    log: list[str] = []
+    try:
+        url, deadline = None, time.monotonic() + 180
+        while url is None and time.monotonic() < deadline:
+            try:
+                log.append(lines.get(timeout=1))
+            except queue.Empty:
+                assert proc.poll() is None, "label exited early:\n" + "".join(log)
+                continue
+            m = re.search(r"ffusion web UI: (http://\S+)", log[-1])
+            url = m.group(1) if m else None
+        assert url, "no web UI address printed:\n" + "".join(log)
+        base = url.split("?token=")[0]
+        headers = {"Authorization": f"Bearer {TOKEN}", "Origin": base.rstrip("/")}
+        click = object_click(frames[0], 2, "blue_box")
+        body = {"keyframe": 0, "u": click.u, "v": click.v, "class": "blue_box"}
+        r = httpx.post(base + "api/clicks", json=body, headers=headers, timeout=60)
+        assert r.status_code == 200, r.text
+        state = httpx.get(base + "api/state", headers=headers, timeout=60).json()
+        assert state["training"], state  # a million steps: hours on this machine
+        proc.send_signal(signal.SIGINT)  # Ctrl-C
+        try:
+            # generous for a loaded 2-core machine, far below the training's length
+            rc = proc.wait(timeout=90)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+            while not lines.empty():
+                log.append(lines.get())
+            raise AssertionError("Ctrl-C waited for the training:\n" + "".join(log)) from None
+        while not lines.empty():
+            log.append(lines.get())
+        assert rc == 0, "".join(log)
+        assert "not saved" in "".join(log)
     finally:
         if proc.poll() is None:
             proc.kill()

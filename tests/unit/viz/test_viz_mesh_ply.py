@@ -128,7 +128,9 @@ def test_query_field_chunks_match_one_pass():
     pts = torch.rand(1000, 3) * 2 - 1
     a = query_field(scene, pts, chunk=64)
     b = query_field(scene, pts, chunk=100000)
-    assert torch.equal(a.density, b.density) and torch.equal(a.semantics, b.semantics)
+    # other chunk sizes are other matrix shapes: equal up to float32 rounding
+    torch.testing.assert_close(a.density, b.density, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(a.semantics, b.semantics, rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match=r"\(P, 3\)"):
         query_field(scene, torch.zeros(5, 2))
 

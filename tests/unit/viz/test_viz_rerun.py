@@ -4,6 +4,7 @@ import urllib.request
 import numpy as np
 import pytest
 import torch
+from floats import assert_labels_agree
 
 from ffframework.interfaces import TrackResult
 from ffframework.plugins import registry
@@ -141,7 +142,8 @@ def test_online_system_items_render_the_map(tmp_path, frames, fitted):
         "semantics"
     ]
     seg = read_images(path, ENTITIES["segmentation"])[3]
-    assert np.array_equal(seg.astype(np.int64), sem.argmax(-1).numpy() + 1)
+    # rendered in the run and here with other batch shapes: near ties may flip
+    assert_labels_agree(seg.astype(np.int64), sem.argmax(-1).numpy() + 1)
 
 
 def test_background_worker_drops_jobs_while_busy_and_close_waits(tmp_path, frames):

@@ -1,0 +1,294 @@
+"""The ``rgbd_odometry`` and ``hybrid`` trackers on real frames of sun3d-office-a.
+
+The map is a perfect 2.5D map of the first frame (:class:`DepthMapScene`: density
+rises behind the surface that frame's sensor depth shows), so the tests measure the
+trackers, not how well a network was trained in a few seconds. Errors are measured
+against the dataset's reference poses (a reconstruction) as the mean displacement of
+the frame's own 3D points, which weighs rotation by the scene's depth (3-4 m here).
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F  # noqa: N812
+from conftest import RoomScene, look_pose, room_frame
+from torch import nn
+
+from ffframework import geometry
+from ffframework.interfaces import FieldOutput, Frame, SceneNetwork
+from ffframework.plugins import registry
+from ffframework.slam.odometry import (
+    HybridTracker,
+    RgbdOdometryTracker,
+    downscale_rgbd,
+    warp_colour,
+)
+from ffframework.slam.specs import HybridTrackerConfig, RgbdOdometryTrackerConfig
+from ffframework.slam.state import SlamState
+
+SIZE = (320, 240)  # the frames are read at this size: quick, and the demo's resolution
+FRAMES = 10
+
+
+class DepthMapScene(SceneNetwork):
+    """Density ``beta * sigmoid((z - D(u, v)) / s)`` in the view of one RGB-D frame.
+
+    ``D`` is that frame's depth, sampled bilinearly at a point's projection, so the
+    density is differentiable in the point (iMAP tracking needs that); points outside
+    the view or over invalid depth are empty.
+    """
+
+    def __init__(self, frame: Frame, pose: torch.Tensor, beta: float = 60.0, s: float = 0.02):
+        super().__init__()
+        self.beta, self.s = beta, s
+        self.latent_dim = 0
+        self.num_classes = 0
+        self.intrinsics = frame.intrinsics
+        self.register_buffer("depth", frame.depth.clone())
+        self.register_buffer("world_to_cam", geometry.invert_pose(pose.to(torch.float32)))
+        self.dummy = nn.Parameter(torch.zeros(1))  # snapshot code expects parameters
+
+    def forward(self, points: torch.Tensor, with_latent: bool = True) -> FieldOutput:
+        cam = geometry.transform_points(self.world_to_cam, points)
+        uv, z = geometry.project(cam, self.intrinsics)
+        h, w = self.depth.shape
+        grid = torch.stack([uv[..., 0] / w * 2 - 1, uv[..., 1] / h * 2 - 1], -1)
+        d = F.grid_sample(
+            self.depth[None, None], grid.reshape(1, -1, 1, 2), align_corners=False
+        ).reshape(z.shape)
+        inside = (grid.abs() <= 1).all(-1) & (z > 0) & (d > 0)
+        rho = self.beta * torch.sigmoid((z - d) / self.s)
+        return FieldOutput(density=torch.where(inside, rho, torch.zeros_like(rho)) + 0 * self.dummy)
+
+    def add_class(self) -> int:
+        self.num_classes += 1
+        return self.num_classes - 1
+
+
+@pytest.fixture(scope="module")
+def office(shared_data):
+    from ffframework.datasets.threedmatch import ThreeDMatchDataset
+
+    path = shared_data / "sun3d-office-a"
+    if not path.is_dir():
+        pytest.skip(f"{path} is absent")
+    ds = ThreeDMatchDataset(path=str(path), resize=list(SIZE), max_frames=FRAMES)
+    return [ds[i] for i in range(FRAMES)]
+
+
+def _state(office, frame0=0):
+    """A state whose map is frame ``frame0``'s depth, with that frame as keyframe 0."""
+    f0 = office[frame0]
+    pose0 = f0.pose_gt.to(torch.float32)
+    renderer = registry.build_by_name(
+        "renderer",
+        "latent",
+        {"n_coarse": 8, "n_fine": 8, "sampling": "depth_guided"},
+        feature_dim=0,
+        latent_dim=0,
+    )
+    st = SlamState(DepthMapScene(f0, pose0), renderer, near=0.1, far=6.0, seed=0)
+    st.set_pose(f0.index, pose0, f0.timestamp)
+    st.add_keyframe(f0, pose0, None)
+    return st
+
+
+def _point_error(frame: Frame, est: torch.Tensor) -> float:
+    """Mean distance (m) between the frame's points placed at ``est`` and at the reference."""
+    pts = geometry.backproject(frame.depth, frame.intrinsics)[frame.depth > 0][::7]
+    err = geometry.invert_pose(frame.pose_gt.double()) @ est.double()
+    return float((geometry.transform_points(err, pts.double()) - pts.double()).norm(dim=-1).mean())
+
+
+def _odometry(**kw):
+    return RgbdOdometryTracker(**kw)  # width 160: the 320x240 frames are halved
+
+
+def _hybrid(**kw):
+    return HybridTracker(odometry=_odometry(reference="model"), **kw)
+
+
+TRACKERS = {
+    "rgbd_odometry(model)": lambda: _odometry(reference="model"),
+    "rgbd_odometry(keyframe)": lambda: _odometry(reference="keyframe"),
+    "hybrid": _hybrid,
+}
+
+
+@pytest.mark.parametrize("name", list(TRACKERS))
+def test_recovers_a_real_relative_pose(office, name):
+    # frame 2 against the map of frame 0: the start (frame 0's pose, the only prior)
+    # is 0.5 cm and 1.3 deg away, i.e. 8.0 cm of mean point displacement
+    st = _state(office)
+    frame = office[2]
+    tracker = TRACKERS[name]()
+    res = tracker.track(frame, st)
+    assert not res.diverged, res.message
+    start = _point_error(frame, office[0].pose_gt)
+    err = _point_error(frame, res.pose)
+    # measured (5 runs; Open3D's reductions are not bit-reproducible): start 8.0 cm;
+    # model 2.1, keyframe 2.3-2.4, hybrid 1.7-1.9 cm
+    assert err < start / 2, (start, err)
+
+
+def _track_run(office, tracker):
+    st = _state(office)
+    poses = [office[0].pose_gt]
+    for f in office[1:]:
+        res = tracker.track(f, st)
+        assert not res.diverged, f"frame {f.index}: {res.message}"
+        st.set_pose(f.index, res.pose, f.timestamp)
+        poses.append(res.pose.double())
+    return torch.stack(poses)
+
+
+@pytest.mark.parametrize("name", ["rgbd_odometry(model)", "hybrid"])
+def test_short_tracking_run_beats_a_camera_that_never_moves(office, name):
+    from ffframework.slam.metrics import ate
+
+    ref = torch.stack([f.pose_gt for f in office])
+    est = _track_run(office, TRACKERS[name]())
+    still = ate(ref[:1].expand_as(ref).clone(), ref)["rmse"]
+    got = ate(est, ref)["rmse"]
+    # measured (10 runs): never-moving 3.2 cm; model 1.1-1.6 cm, hybrid 0.8-1.8 cm
+    # (frame-to-keyframe odometry alone: 2.8-3.0 cm, it drifts where the reference
+    # poses speed up from 0.25 to 1.4 cm per frame at frame 5)
+    assert got < 0.75 * still, (got, still)
+
+
+def test_keyframe_reference_needs_no_map(office):
+    # frame-to-keyframe odometry reads only the keyframe: a map that explains nothing
+    st = _state(office)
+    st.scene = RoomScene()
+    res = _odometry(reference="keyframe").track(office[2], st)
+    assert not res.diverged, res.message
+    assert _point_error(office[2], res.pose) < _point_error(office[2], office[0].pose_gt)
+
+
+def test_model_view_takes_colour_from_the_keyframe(office):
+    st = _state(office)
+    tracker = _odometry(reference="model")
+    tracker.track(office[1], st)
+    ref = tracker.last_reference
+    assert ref["kind"] == "model" and ref["rgb"].shape == (*ref["depth"].shape, 3)
+    seen = ref["depth"] > 0
+    assert float(seen.float().mean()) > 0.6
+    # the rendered view at the prediction (frame 0's pose) is frame 0 itself
+    small_rgb, small_depth, _ = downscale_rgbd(
+        office[0].rgb, office[0].depth, office[0].intrinsics, 2, 0.14
+    )
+    both = seen & (small_depth > 0)
+    assert float((ref["depth"] - small_depth)[both].abs().median()) < 0.03
+    assert float((ref["rgb"] - small_rgb)[both].abs().mean()) < 0.03
+
+
+def test_warp_colour_is_the_identity_at_the_same_pose(office):
+    f = office[0]
+    pose = f.pose_gt.to(torch.float32)
+    rgb, valid = warp_colour(f.rgb, f.depth, f.intrinsics, pose, f.depth, f.intrinsics, pose, 0.05)
+    assert float(valid.float().mean()) > 0.8
+    assert torch.allclose(rgb[valid], f.rgb[valid], atol=1e-4)
+
+
+def test_downscale_keeps_pixel_centres_and_drops_depth_edges():
+    from ffframework.interfaces import Intrinsics
+
+    intr = Intrinsics(50.0, 50.0, 40.0, 30.0, 80, 60)
+    depth = torch.full((60, 80), 2.0)
+    depth[:, 41:] = 3.0  # an edge inside the cells of columns 40-43
+    rgb = torch.rand(60, 80, 3)
+    small_rgb, small_depth, small = downscale_rgbd(rgb, depth, intr, 4, 0.1)
+    assert small_depth.shape == (15, 20) and small == intr.scaled(20, 15)
+    assert float(small_depth[0, 10]) == 0.0  # the cell straddling the edge
+    assert torch.allclose(small_depth[:, :10], torch.full((15, 10), 2.0))
+    assert torch.allclose(small_rgb[0, 0], rgb[:4, :4].reshape(-1, 3).mean(0), atol=1e-6)
+
+
+def test_too_few_valid_pixels_is_a_failure_with_the_last_good_pose():
+    st = SlamState(
+        RoomScene(),
+        registry.build_by_name("renderer", "latent", {}, feature_dim=0, latent_dim=0),
+        near=0.1,
+        far=6.0,
+    )
+    good = look_pose(0.1, 0, 0)
+    st.set_pose(0, good, 0.0)
+    frame = room_frame(1, look_pose(0.12, 0, 0))
+    frame.depth = torch.zeros_like(frame.depth)
+    for tracker in (RgbdOdometryTracker(), HybridTracker()):
+        res = tracker.track(frame, st)
+        assert res.diverged and "valid depth" in res.message
+        assert torch.equal(res.pose, good)
+
+
+def test_an_implausible_jump_is_a_failure(office):
+    st = _state(office)
+    res = _odometry(reference="keyframe", max_translation=1e-4).track(office[4], st)
+    assert res.diverged and "implausible jump" in res.message
+    assert torch.equal(res.pose, office[0].pose_gt.to(torch.float32))
+
+
+def test_a_view_without_overlap_is_a_failure(office):
+    st = _state(office)
+    frame = office[3]
+    # a prior turned 180 degrees: the rendered view shows nothing of the map
+    turned = office[0].pose_gt.to(torch.float32) @ geometry.se3_exp(
+        torch.tensor([0.0, 0.0, 0.0, 0.0, math.pi, 0.0])
+    )
+    st.set_pose(1, turned, office[1].timestamp)  # frame 0 is a keyframe: its pose is the map's
+    res = _odometry(reference="model", constant_velocity=False).track(frame, st)
+    assert res.diverged and "pixels with depth" in res.message
+
+
+@pytest.mark.parametrize(
+    ("kw", "msg"),
+    [
+        ({"reference": "map"}, "reference"),
+        ({"pyramid_iterations": []}, "pyramid_iterations"),
+        ({"width": -1}, "width"),
+        ({"depth_diff": 0}, "depth_diff"),
+        ({"min_fitness": 1.5}, "min_fitness"),
+    ],
+)
+def test_bad_settings(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        RgbdOdometryTracker(**kw)
+
+
+def test_specs_build_the_trackers():
+    odo = registry.build("tracker", RgbdOdometryTrackerConfig(reference="keyframe"))
+    assert isinstance(odo, RgbdOdometryTracker) and odo.reference == "keyframe"
+    hyb = registry.build("tracker", HybridTrackerConfig())
+    assert isinstance(hyb, HybridTracker) and isinstance(hyb.odometry, RgbdOdometryTracker)
+    assert hyb.iterations == 5 and hyb.lost_after == 3
+
+
+def test_pyramid_levels_narrower_than_the_minimum_are_dropped():
+    from ffframework.slam.odometry import MIN_LEVEL_WIDTH
+
+    tracker = RgbdOdometryTracker(pyramid_iterations=[10, 5, 3])
+    assert tracker.levels(4 * MIN_LEVEL_WIDTH) == [10, 5, 3]
+    assert tracker.levels(2 * MIN_LEVEL_WIDTH) == [5, 3]  # the coarsest level goes first
+    assert tracker.levels(8) == [3]
+    assert tracker.factor(640) == 4 and tracker.factor(320) == 2
+    assert RgbdOdometryTracker(width=0).factor(640) == 1
+
+
+def test_hybrid_reports_the_odometry_failure(office):
+    st = _state(office)
+    hyb = HybridTracker(odometry={"reference": "keyframe", "max_translation": 1e-4})
+    res = hyb.track(office[4], st)
+    assert res.diverged and "implausible jump" in res.message
+    assert hyb.last_odometry is res and res.iterations == sum(hyb.odometry.pyramid_iterations)
+
+
+@pytest.mark.parametrize("tracker", ["imap", "rgbd_odometry", "hybrid"])
+def test_the_bench_fast_preset_composes_with_every_tracker(tracker):
+    from ffframework.slam.bench import CPU_OVERRIDES, _compose, fast_overrides
+
+    cfg = _compose([*CPU_OVERRIDES, f"tracker={tracker}", *fast_overrides(tracker)])
+    assert cfg.scene.hidden_dim == 64
+    assert registry.build("tracker", cfg.tracker) is not None
