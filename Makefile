@@ -1,5 +1,7 @@
 # The two commands of the README: `make demo` and `make test`.
 VENV ?= .venv
+# pytest-xdist workers of `make test` (one torch thread each: docs/testing.md)
+TEST_WORKERS ?= 2
 BIN := $(VENV)/bin
 
 .PHONY: setup demo test lint bench clean
@@ -13,7 +15,7 @@ demo: setup
 	@echo "      outputs/demo/segmentation/*.png, outputs/demo/recording.rrd (rerun), map.pt"
 
 test: setup
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 lint: setup
 	$(BIN)/ruff check ffframework plugins tests

@@ -218,3 +218,19 @@ def generate_rays(
     dirs_w = (rot @ dirs_c[..., None]).squeeze(-1)
     origins = pose[..., :3, 3].expand_as(dirs_w)
     return Rays(origins, dirs_w, pixels, frame_ids)
+
+
+def rotation_angle(rotation: Tensor) -> float:
+    """Angle in radians of the ``(3, 3)`` rotation matrix ``rotation`` (trace formula)."""
+    cos = ((rotation.diagonal().sum() - 1) / 2).clamp(-1.0, 1.0)
+    return float(torch.acos(cos))
+
+
+def pose_difference(a: Tensor, b: Tensor) -> tuple[float, float]:
+    """Translation (metres) and rotation angle (radians) between ``(4, 4)`` poses ``a``, ``b``.
+
+    Both are read off ``a^-1 b`` in float64, so the result does not depend on the
+    frame the two poses are expressed in.
+    """
+    rel = invert_pose(a.to(torch.float64)) @ b.to(torch.float64)
+    return float(rel[:3, 3].norm()), rotation_angle(rel[:3, :3])

@@ -47,8 +47,8 @@ import torch.nn.functional as F  # noqa: N812 - the usual name
 from torch import Tensor
 
 from ffframework import geometry
-from ffframework.interfaces import Frame, Intrinsics, Tracker, TrackResult
-from ffframework.slam.tracker import ImapTracker, constant_velocity_prediction
+from ffframework.interfaces import Frame, Intrinsics, TrackResult
+from ffframework.slam.tracker import FrozenMapTracker, ImapTracker
 
 __all__ = [
     "RgbdOdometryTracker",
@@ -70,9 +70,8 @@ MIN_LEVEL_WIDTH = 40
 
 def pose_deviation(a: Tensor, b: Tensor) -> tuple[float, float]:
     """Distance (metres) and rotation angle (degrees) between ``(4, 4)`` poses ``a`` and ``b``."""
-    rel = geometry.invert_pose(a.to(torch.float64)) @ b.to(torch.float64)
-    cos = ((rel[:3, :3].diagonal().sum() - 1) / 2).clamp(-1.0, 1.0)
-    return float(rel[:3, 3].norm()), math.degrees(float(torch.acos(cos)))
+    translation, angle = geometry.pose_difference(a, b)
+    return translation, math.degrees(angle)
 
 
 def open3d_intrinsics(intrinsics: Intrinsics) -> Any:
@@ -210,7 +209,7 @@ def _open3d_rgbd(rgb: Tensor, depth: Tensor) -> Any:
     return o3d.t.geometry.RGBDImage(o3d.t.geometry.Image(c), o3d.t.geometry.Image(d))
 
 
-class RgbdOdometryTracker(Tracker):
+class RgbdOdometryTracker(FrozenMapTracker):
     """Tracking by Open3D's multi-scale RGB-D odometry (see module doc).
 
     Args:
@@ -241,6 +240,8 @@ class RgbdOdometryTracker(Tracker):
             the system, the same for every tracker; stored here only).
         relocalise_keyframes: Keyframes the system tries per frame while lost (idem).
     """
+
+    label = "rgbd_odometry tracker"
 
     def __init__(
         self,
@@ -310,16 +311,6 @@ class RgbdOdometryTracker(Tracker):
 
     # ------------------------------------------------------------------ the reference view
 
-    def _frozen_map(self, state: Any) -> tuple[Any, Any]:
-        if self._snapshot is None or self._version != state.map_version:
-            scene, renderer, version = state.snapshot_map(into=self._snapshot)
-            for name in ("n_coarse", "n_fine"):
-                value = getattr(self, name)
-                if value is not None and hasattr(renderer, name):
-                    setattr(renderer, name, int(value))
-            self._snapshot, self._version = (scene, renderer), version
-        return self._snapshot
-
     def factor(self, image_width: int) -> int:
         """The integer reduction factor of images ``image_width`` pixels wide."""
         return 1 if self.width == 0 else max(1, round(image_width / self.width))
@@ -336,16 +327,6 @@ class RgbdOdometryTracker(Tracker):
     ) -> tuple[Tensor, Tensor, Intrinsics]:
         # a slanted surface spans more depth in a bigger cell: the edge test scales with it
         return downscale_rgbd(rgb, depth, intr, factor, self.depth_diff * factor)
-
-    def predict(self, frame: Frame, state: Any) -> Tensor:
-        """The initial pose of ``frame`` (constant velocity, or the previous pose)."""
-        recent = state.recent_good_poses(2 if self.constant_velocity else 1)
-        if not recent:
-            raise RuntimeError(
-                "rgbd_odometry tracker: no previous good pose; the loop must bootstrap the "
-                "first frame"
-            )
-        return constant_velocity_prediction(recent, float(frame.timestamp))
 
     def _model_view(
         self, state: Any, pose: Tensor, intr: Intrinsics, hint: Tensor
@@ -499,6 +480,8 @@ class HybridTracker(ImapTracker):
         **imap: Further :class:`~ffframework.slam.tracker.ImapTracker` arguments
             (``n_pixels``, ``lr_decay``, the divergence checks, ...).
     """
+
+    label = "hybrid tracker"
 
     def __init__(
         self,

@@ -43,6 +43,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from ffframework import geometry
 from ffframework.interfaces import Frame, TrackResult, Visualizer
 from ffframework.plugins import registry
 from ffframework.slam.mapper import Mapper, MapperConfig
@@ -103,9 +104,8 @@ class _PriorView:
 
 def _pose_distance(a: Tensor, b: Tensor) -> float:
     """Translation (m) plus 0.3 m per radian of rotation between two ``(4, 4)`` poses."""
-    rel = torch.linalg.inv(a.to(torch.float64)) @ b.to(torch.float64)
-    cos = float(((rel[:3, :3].diagonal().sum() - 1) / 2).clamp(-1.0, 1.0))
-    return float(rel[:3, 3].norm()) + 0.3 * math.acos(cos)
+    translation, angle = geometry.pose_difference(a, b)
+    return translation + 0.3 * angle
 
 
 def _plain(cfg: Any) -> Any:

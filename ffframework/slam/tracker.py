@@ -59,11 +59,45 @@ def constant_velocity_prediction(
 
 
 def _rotation_angle_deg(rel: Tensor) -> float:
-    cos = ((rel[:3, :3].diagonal().sum() - 1) / 2).clamp(-1.0, 1.0)
-    return math.degrees(float(torch.acos(cos)))
+    return math.degrees(geometry.rotation_angle(rel[:3, :3]))
 
 
-class ImapTracker(Tracker):
+class FrozenMapTracker(Tracker):
+    """Shared by the trackers that read a frozen copy of the map and start from a prediction.
+
+    Subclasses set ``constant_velocity``, ``n_coarse`` and ``n_fine`` (None keeps the
+    renderer's sample counts) and name themselves in :attr:`label` for error messages.
+    """
+
+    label = "tracker"
+    constant_velocity: bool = True
+    n_coarse: int | None = None
+    n_fine: int | None = None
+    _snapshot: tuple[Any, Any] | None = None
+    _version: int = -1
+
+    def _frozen_map(self, state: Any) -> tuple[Any, Any]:
+        """Scene and renderer copied from ``state``, refreshed when the map changed."""
+        if self._snapshot is None or self._version != state.map_version:
+            scene, renderer, version = state.snapshot_map(into=self._snapshot)
+            for name in ("n_coarse", "n_fine"):
+                value = getattr(self, name)
+                if value is not None and hasattr(renderer, name):
+                    setattr(renderer, name, int(value))
+            self._snapshot, self._version = (scene, renderer), version
+        return self._snapshot
+
+    def predict(self, frame: Frame, state: Any) -> Tensor:
+        """The initial pose of ``frame`` (constant velocity, or the previous pose)."""
+        recent = state.recent_good_poses(2 if self.constant_velocity else 1)
+        if not recent:
+            raise RuntimeError(
+                f"{self.label}: no previous good pose; the loop must bootstrap the first frame"
+            )
+        return constant_velocity_prediction(recent, float(frame.timestamp))
+
+
+class ImapTracker(FrozenMapTracker):
     """iMAP pose tracking (see module doc).
 
     Args:
@@ -85,6 +119,8 @@ class ImapTracker(Tracker):
             the system, the same for every tracker; stored here only).
         relocalise_keyframes: Keyframes the system tries per frame while lost (idem).
     """
+
+    label = "imap tracker"
 
     def __init__(
         self,
@@ -133,27 +169,6 @@ class ImapTracker(Tracker):
         self.relocalise_keyframes = int(relocalise_keyframes)
         self._snapshot: tuple[Any, Any] | None = None
         self._version = -1
-
-    # ------------------------------------------------------------------ the frozen map
-
-    def _frozen_map(self, state: Any) -> tuple[Any, Any]:
-        if self._snapshot is None or self._version != state.map_version:
-            scene, renderer, version = state.snapshot_map(into=self._snapshot)
-            for name in ("n_coarse", "n_fine"):
-                value = getattr(self, name)
-                if value is not None and hasattr(renderer, name):
-                    setattr(renderer, name, int(value))
-            self._snapshot, self._version = (scene, renderer), version
-        return self._snapshot
-
-    def predict(self, frame: Frame, state: Any) -> Tensor:
-        """The initial pose of ``frame`` (constant velocity, or the previous pose)."""
-        recent = state.recent_good_poses(2 if self.constant_velocity else 1)
-        if not recent:
-            raise RuntimeError(
-                "imap tracker: no previous good pose; the loop must bootstrap the first frame"
-            )
-        return constant_velocity_prediction(recent, float(frame.timestamp))
 
     # ------------------------------------------------------------------ tracking
 

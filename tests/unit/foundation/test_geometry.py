@@ -107,3 +107,17 @@ def test_data_type_validation():
         Rays(torch.zeros(4, 3), torch.zeros(4, 2))
     half = K.scaled(5, 5)
     assert (half.fx, half.cx, half.width) == (5.0, 2.5, 5)
+
+
+def test_pose_difference_is_translation_and_angle_of_the_relative_pose():
+    pose_difference, rotation_angle = G.pose_difference, G.rotation_angle
+    a = torch.eye(4, dtype=torch.float64)
+    a[:3, 3] = torch.tensor([1.0, 2.0, 3.0])
+    c, s = math.cos(0.3), math.sin(0.3)
+    turn = torch.eye(4, dtype=torch.float64)
+    turn[:2, :2] = torch.tensor([[c, -s], [s, c]])
+    turn[:3, 3] = torch.tensor([0.0, 0.4, 0.0])
+    t, r = pose_difference(a, a @ turn)
+    assert t == pytest.approx(0.4) and r == pytest.approx(0.3)
+    assert pose_difference(a, a) == pytest.approx((0.0, 0.0), abs=1e-6)
+    assert rotation_angle(turn[:3, :3].float()) == pytest.approx(0.3, abs=1e-6)

@@ -58,6 +58,7 @@ def test_depth_error_falls_and_features_are_fitted(score):
     first = mapper.bootstrap(5)
     last = mapper.bootstrap(80)
     after = _err(st, kf)
+    # measured over seeds 0-2 x threads 1, 2: 0.126 .. 0.135
     assert score("depth_error_ratio", after / before) < 0.5, (before, after)
     assert last["feature"] < first["feature"]
     assert {"depth", "feature", "loss", "steps"} <= set(last)

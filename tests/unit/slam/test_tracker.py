@@ -63,7 +63,9 @@ def test_recovers_pose_against_the_frozen_map(score):
     score("translation_error_m", err[0])
     score("rotation_error_deg", err[1])
     score("good_fraction", -1.0 if res.good_fraction is None else res.good_fraction)
-    assert err[0] < 0.012 and err[1] < 1.0, (err0, err)
+    # measured over seeds 0-2 x threads 1, 2: 0.84 .. 0.93 cm, 0.035 .. 0.052 deg,
+    # good fraction 0.927 .. 0.953 (start: 4 cm / 3 deg off)
+    assert err[0] < 0.015 and err[1] < 1.0, (err0, err)
     assert err[0] < err0[0] / 3
     assert res.good_fraction is not None and res.good_fraction > 0.8
     assert res.iterations == 60

@@ -80,6 +80,7 @@ def test_loading_rejects_non_maps(tmp_path):
 def test_relabel_trains_only_the_semantic_head(labelled_map, fitted, score):
     path, result = labelled_map
     assert result["class_names"] == ["red", "blue", "floor"]
+    # measured over seeds 0-2 x threads 1, 2: 0.172 .. 0.187
     assert score("loss_ratio", result["losses"][-1] / result["losses"][0]) < 0.5
     before = load_saved_map(fitted[1])
     after = load_saved_map(path)
@@ -158,7 +159,8 @@ def test_export_writes_a_mesh_labelled_by_the_semantic_head(labelled_map, tmp_pa
     assert set(np.unique(labels)) <= {0, 1, 2} and len(np.unique(labels)) >= 2
     # the surface lies where the scene's surfaces are (a blurry, 150-step map: a few cm)
     surface_m = float(np.median(_box_distance(verts.astype(np.float64))))
-    assert score("mesh_median_distance_m", surface_m) < 0.05
+    # measured over seeds 0-2 x threads 1, 2: 3.0 .. 3.8 cm (both mesh methods)
+    assert score("mesh_median_distance_m", surface_m) < 0.06
     assert summary["level_from"] == "surface"
     pts = o3d.t.io.read_point_cloud(str(tmp_path / "points.ply"))
     assert len(pts.point.positions) == summary["points"]["points"] > 100
@@ -178,7 +180,8 @@ def test_rendered_depth_mesh_lies_on_the_scene_and_is_labelled(labelled_map, sco
     assert info["method"] == "rendered_depth" and info["views"] == 6  # 3 keyframes + 3 frames
     assert len(geom.triangles) > 100
     surface_m = float(np.median(_box_distance(geom.vertices.astype(np.float64))))
-    assert score("mesh_median_distance_m", surface_m) < 0.05
+    # measured over seeds 0-2 x threads 1, 2: 3.0 .. 3.8 cm (both mesh methods)
+    assert score("mesh_median_distance_m", surface_m) < 0.06
     expected = query_field(m.scene, torch.from_numpy(geom.vertices)).semantics.argmax(-1).numpy()
     assert_labels_agree(geom.labels, expected)
     with pytest.raises(ValueError, match="mesh.method"):

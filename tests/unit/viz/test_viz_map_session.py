@@ -343,6 +343,50 @@ def _reader(stream, lines: queue.Queue) -> None:
     stream.close()
 
 
+def _start(cmd):
+    """``(process, its output lines queue, log)`` of ``cmd`` with the test's web token."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", FFUSION_WEB_TOKEN=TOKEN)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+    )
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=_reader, args=(proc.stdout, lines), daemon=True).start()
+    return proc, lines, []
+
+
+def _wait_for_url(proc, lines, log, deadline_s=180.0):
+    """The web UI address the process prints (generous deadline: a loaded machine)."""
+    url, deadline = None, time.monotonic() + deadline_s
+    while url is None and time.monotonic() < deadline:
+        try:
+            log.append(lines.get(timeout=1))
+        except queue.Empty:
+            assert proc.poll() is None, "label exited early:\n" + "".join(log)
+            continue
+        m = re.search(r"ffusion web UI: (http://\S+)", log[-1])
+        url = m.group(1) if m else None
+    assert url, "no web UI address printed:\n" + "".join(log)
+    return url
+
+
+def _wait_after_ctrl_c(proc, lines, log, deadline_s=120.0):
+    """The exit code after SIGINT; fails with the process's output when it does not stop.
+
+    The deadline is generous for a loaded 2-core machine, and far below what a training
+    or render that Ctrl-C waited for would take.
+    """
+    try:
+        rc = proc.wait(timeout=deadline_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=10)
+        rc = None
+    while not lines.empty():
+        log.append(lines.get())
+    assert rc is not None, f"still running {deadline_s:.0f} s after Ctrl-C:\n" + "".join(log)
+    return rc
+
+
 def test_label_ui_web_command_serves_until_ctrl_c(fitted, frames, tmp_path):
     import httpx
 
@@ -364,24 +408,9 @@ def test_label_ui_web_command_serves_until_ctrl_c(fitted, frames, tmp_path):
         f"out={tmp_path / 'lab'}",
         f"hydra.run.dir={tmp_path / 'h'}",
     ]
-    env = dict(os.environ, OMP_NUM_THREADS="1", FFUSION_WEB_TOKEN=TOKEN)
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
-    )
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=_reader, args=(proc.stdout, lines), daemon=True).start()
-    log: list[str] = []
+    proc, lines, log = _start(cmd)
     try:
-        url, deadline = None, time.monotonic() + 120
-        while url is None and time.monotonic() < deadline:
-            try:
-                log.append(lines.get(timeout=1))
-            except queue.Empty:
-                assert proc.poll() is None, "label exited early:\n" + "".join(log)
-                continue
-            m = re.search(r"ffusion web UI: (http://\S+)", log[-1])
-            url = m.group(1) if m else None
-        assert url, "no web UI address printed:\n" + "".join(log)
+        url = _wait_for_url(proc, lines, log)
         base, token = url.split("?token=")
         assert token == TOKEN  # the environment's token
         assert httpx.get(base + "api/state", timeout=30).status_code == 401
@@ -393,9 +422,7 @@ def test_label_ui_web_command_serves_until_ctrl_c(fitted, frames, tmp_path):
         )
         assert rgb.status_code == 200 and _png_size(rgb.content) == (40, 30)
         proc.send_signal(signal.SIGINT)  # Ctrl-C
-        rc = proc.wait(timeout=60)
-        while not lines.empty():
-            log.append(lines.get())
+        rc = _wait_after_ctrl_c(proc, lines, log)
         assert rc == 0, "".join(log)
         assert "not saved" in "".join(log)  # the file's clicks were trained in, not saved
     finally:
@@ -426,24 +453,9 @@ def test_ctrl_c_stops_label_ui_web_while_a_click_is_training(fitted, frames, tmp
         f"out={tmp_path / 'lab'}",
         f"hydra.run.dir={tmp_path / 'h'}",
     ]
-    env = dict(os.environ, OMP_NUM_THREADS="1", FFUSION_WEB_TOKEN=TOKEN)
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
-    )
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=_reader, args=(proc.stdout, lines), daemon=True).start()
-    log: list[str] = []
+    proc, lines, log = _start(cmd)
     try:
-        url, deadline = None, time.monotonic() + 180
-        while url is None and time.monotonic() < deadline:
-            try:
-                log.append(lines.get(timeout=1))
-            except queue.Empty:
-                assert proc.poll() is None, "label exited early:\n" + "".join(log)
-                continue
-            m = re.search(r"ffusion web UI: (http://\S+)", log[-1])
-            url = m.group(1) if m else None
-        assert url, "no web UI address printed:\n" + "".join(log)
+        url = _wait_for_url(proc, lines, log)
         base = url.split("?token=")[0]
         headers = {"Authorization": f"Bearer {TOKEN}", "Origin": base.rstrip("/")}
         click = object_click(frames[0], 2, "blue_box")
@@ -453,17 +465,7 @@ def test_ctrl_c_stops_label_ui_web_while_a_click_is_training(fitted, frames, tmp
         state = httpx.get(base + "api/state", headers=headers, timeout=60).json()
         assert state["training"], state  # a million steps: hours on this machine
         proc.send_signal(signal.SIGINT)  # Ctrl-C
-        try:
-            # generous for a loaded 2-core machine, far below the training's length
-            rc = proc.wait(timeout=90)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
-            while not lines.empty():
-                log.append(lines.get())
-            raise AssertionError("Ctrl-C waited for the training:\n" + "".join(log)) from None
-        while not lines.empty():
-            log.append(lines.get())
+        rc = _wait_after_ctrl_c(proc, lines, log)
         assert rc == 0, "".join(log)
         assert "not saved" in "".join(log)
     finally:
