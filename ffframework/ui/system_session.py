@@ -321,8 +321,8 @@ class SystemSession(LiveSession):
                     status=429,
                 )
             names = list(self.system.state.class_names)
-            pending = getattr(self.system, "_pending_clicks", None) or []
-            names += [c[3] for c in list(pending) if c[3] not in names]
+            pending = self.system.pending_clicks() if hasattr(self.system, "pending_clicks") else []
+            names += [c[3] for c in pending if c[3] not in names]
             limit = self._class_limit()
             if cls not in names and limit is not None and len(names) >= limit:
                 raise SessionError(
