@@ -300,6 +300,20 @@ def validate_payload(data: Mapping[str, Any], path: str | os.PathLike[str] = "ma
             raise _fail(
                 path, f"{kind} {i} must be {{frame: int, u, v: finite numbers, class: str}}"
             )
+    lost = data.get("lost_reasons", {})
+    if not isinstance(lost, Mapping) or not all(
+        _is_int(k) and isinstance(v, str) for k, v in lost.items()
+    ):
+        raise _fail(path, "lost_reasons must map frame indices to text")
+    skipped = data.get("skipped_frames", [])
+    if not isinstance(skipped, list) or not all(
+        isinstance(s, Mapping)
+        and _is_int(s.get("frame"))
+        and isinstance(s.get("reason"), str)
+        and (s.get("file") is None or isinstance(s.get("file"), str))
+        for s in skipped
+    ):
+        raise _fail(path, "skipped_frames must be a list of {frame: int, file, reason: str}")
     comps = data.get("components")
     if comps is not None:
         if not isinstance(comps, Mapping):

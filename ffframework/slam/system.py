@@ -843,6 +843,9 @@ class OnlineSystem:
                 "pending_clicks": [
                     {"frame": f, "u": u, "v": v, "class": c} for f, u, v, c in pending
                 ],
+                # so that a resumed run reports the same lost.txt and skipped frames
+                "lost_reasons": {int(k): str(v) for k, v in self._lost_reasons.items()},
+                "skipped_frames": [dict(s) for s in self.skipped_frames],
             }
 
     def save_map(self, path: str | Path) -> Path:
@@ -902,6 +905,8 @@ class OnlineSystem:
             st.counters.update({k: int(v) for k, v in data["counters"].items()})
         self.gt_poses.update({int(k): v for k, v in data.get("gt_poses", {}).items()})
         self.next_frame = int(data["next_frame"])
+        self._lost_reasons = {int(k): str(v) for k, v in data.get("lost_reasons", {}).items()}
+        self.skipped_frames = [dict(s) for s in data.get("skipped_frames", [])]
         with self._click_lock:
             self._pending_clicks = [
                 (int(c["frame"]), float(c["u"]), float(c["v"]), str(c["class"]))

@@ -262,3 +262,19 @@ def test_stale_temp_files_are_removed_and_output_modes_agree(tmp_path, saved_map
     modes = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.glob("[!.]*") if p.suffix != ".bak"}
     assert set(modes.values()) == {persistence.file_mode()}, modes
     assert persistence.file_mode() & 0o044  # readable by the group/others as any output
+
+
+def test_resume_keeps_the_records_of_skipped_and_lost_frames(tmp_path):
+    system = _run(3)
+    with pytest.warns(RuntimeWarning, match="frame 3 skipped"):
+        system.skip_frame(3, "no valid depth", "/data/depth/000003.png")
+    system._lost_reasons[2] = "diverged: loss grew 9x"
+    path = system.save_map(tmp_path / "map.pt")
+    other = OnlineSystem(small_cfg())
+    other.load_map(path)
+    assert other.skipped_frames == system.skipped_frames
+    assert other._lost_reasons == {2: "diverged: loss grew 9x"}
+    bad = persistence.load_map(path)
+    bad["skipped_frames"] = [{"frame": "three", "reason": 1}]
+    with pytest.raises(persistence.MapFormatError, match="skipped_frames"):
+        persistence.validate_payload(bad, path)
