@@ -74,6 +74,34 @@ class BadFrameError(ValueError):
         self.reason = reason or message
 
 
+def check_common_options(
+    name: str,
+    stride: int,
+    first_frame: int,
+    last_frame: int | None,
+    max_frames: int | None,
+    depth_scale: float,
+    resize: Sequence[int] | None,
+) -> None:
+    """Reject out-of-range selection and decoding options with a message naming the key."""
+    if int(stride) < 1:
+        raise ValueError(f"{name}: dataset.stride must be >= 1, got {stride}")
+    if int(first_frame) < 0:
+        raise ValueError(f"{name}: dataset.first_frame must be >= 0, got {first_frame}")
+    if last_frame is not None and int(last_frame) < int(first_frame):
+        raise ValueError(
+            f"{name}: dataset.last_frame ({last_frame}) is before first_frame ({first_frame})"
+        )
+    if max_frames is not None and int(max_frames) < 1:
+        raise ValueError(f"{name}: dataset.max_frames must be >= 1 or null, got {max_frames}")
+    if not float(depth_scale) > 0:
+        raise ValueError(f"{name}: dataset.depth_scale must be positive, got {depth_scale}")
+    if resize is not None and (len(resize) != 2 or min(int(v) for v in resize) < 1):
+        raise ValueError(
+            f"{name}: dataset.resize must be [W, H] with positive sizes, got {list(resize)}"
+        )
+
+
 @dataclass
 class FrameRecord:
     """One frame as found on disk.
@@ -312,29 +340,11 @@ class FrameListDataset(RGBDDataset):
     def _check_options(
         self, stride, first, last, max_frames, scale, decoder, resize, fps, on_bad_pose
     ) -> None:
-        if int(stride) < 1:
-            raise ValueError(f"{self.name}: dataset.stride must be >= 1, got {stride}")
-        if int(first) < 0:
-            raise ValueError(f"{self.name}: dataset.first_frame must be >= 0, got {first}")
-        if last is not None and int(last) < int(first):
-            raise ValueError(
-                f"{self.name}: dataset.last_frame ({last}) is before first_frame ({first})"
-            )
-        if max_frames is not None and int(max_frames) < 1:
-            raise ValueError(
-                f"{self.name}: dataset.max_frames must be >= 1 or null, got {max_frames}"
-            )
-        if not float(scale) > 0:
-            raise ValueError(f"{self.name}: dataset.depth_scale must be positive, got {scale}")
+        check_common_options(self.name, stride, first, last, max_frames, scale, resize)
         if decoder not in dio.DEPTH_DECODERS:
             raise ValueError(
                 f"{self.name}: unknown dataset.depth_decoder {decoder!r}; decoders are: "
                 f"{', '.join(dio.DEPTH_DECODERS)}"
-            )
-        if resize is not None and (len(resize) != 2 or min(int(v) for v in resize) < 1):
-            raise ValueError(
-                f"{self.name}: dataset.resize must be [W, H] with positive sizes, got "
-                f"{list(resize)}"
             )
         if not float(fps) > 0:
             raise ValueError(f"{self.name}: dataset.fps must be positive, got {fps}")

@@ -21,34 +21,6 @@ from ffframework.datasets.base import orthonormalise, pose_problem, resize_image
 from ffframework.interfaces import Frame, Intrinsics
 
 
-def check_common(
-    name: str,
-    stride: int,
-    first_frame: int,
-    last_frame: int | None,
-    max_frames: int | None,
-    depth_scale: float,
-    resize: Sequence[int] | None,
-) -> None:
-    """Reject out-of-range selection and decoding options with a message naming the key."""
-    if int(stride) < 1:
-        raise ValueError(f"{name}: dataset.stride must be >= 1, got {stride}")
-    if int(first_frame) < 0:
-        raise ValueError(f"{name}: dataset.first_frame must be >= 0, got {first_frame}")
-    if last_frame is not None and int(last_frame) < int(first_frame):
-        raise ValueError(
-            f"{name}: dataset.last_frame ({last_frame}) is before first_frame ({first_frame})"
-        )
-    if max_frames is not None and int(max_frames) < 1:
-        raise ValueError(f"{name}: dataset.max_frames must be >= 1 or null, got {max_frames}")
-    if not float(depth_scale) > 0:
-        raise ValueError(f"{name}: dataset.depth_scale must be positive, got {depth_scale}")
-    if resize is not None and (len(resize) != 2 or min(int(v) for v in resize) < 1):
-        raise ValueError(
-            f"{name}: dataset.resize must be [W, H] with positive sizes, got {list(resize)}"
-        )
-
-
 def select(
     n: int, first_frame: int, last_frame: int | None, stride: int, max_frames: int | None
 ) -> list[int]:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from ffframework.datasets import cameras, decoded
+from ffframework.datasets.base import check_common_options
 from ffframework.interfaces import Frame, Intrinsics, RGBDDataset
 
 BACKENDS = ("auto", "open3d", "pyrealsense2")
@@ -254,7 +255,7 @@ class RSBagDataset(RGBDDataset):
         resize: Sequence[int] | None = None,
         intrinsics: Sequence[float] | None = None,
     ) -> None:
-        decoded.check_common(self.name, stride, first_frame, last_frame, max_frames, 1.0, resize)
+        check_common_options(self.name, stride, first_frame, last_frame, max_frames, 1.0, resize)
         if path is None or str(path) == "":
             raise ValueError("rs_bag: dataset.path is not set; give dataset.path=FILE.bag")
         self.path = Path(path).expanduser()
@@ -379,7 +380,7 @@ class RealSenseDataset(RGBDDataset):
         resize: Sequence[int] | None = None,
         timeout_s: float = 5.0,
     ) -> None:
-        decoded.check_common(self.name, 1, 0, None, max_frames, 1.0, resize)
+        check_common_options(self.name, 1, 0, None, max_frames, 1.0, resize)
         backend = _backend(backend, self.name)
         if backend == "auto":
             backend = "pyrealsense2" if _has_pyrealsense2() else "open3d"

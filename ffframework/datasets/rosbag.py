@@ -30,7 +30,7 @@ import torch
 
 from ffframework.datasets import decoded
 from ffframework.datasets import ros_msgs as rm
-from ffframework.datasets.base import BAD_FRAME_POLICIES, BadFrameError
+from ffframework.datasets.base import BAD_FRAME_POLICIES, BadFrameError, check_common_options
 from ffframework.datasets.tum import associate, nearest
 from ffframework.interfaces import Frame, RGBDDataset
 
@@ -129,7 +129,7 @@ class RosbagDataset(RGBDDataset):
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 
-        decoded.check_common(
+        check_common_options(
             self.name, stride, first_frame, last_frame, max_frames, depth_scale, resize
         )
         if unused.get("labels") is not None:

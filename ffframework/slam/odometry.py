@@ -56,7 +56,6 @@ __all__ = [
     "downscale_rgbd",
     "warp_colour",
     "open3d_intrinsics",
-    "pose_deviation",
 ]
 
 REFERENCES = ("model", "keyframe")
@@ -66,12 +65,6 @@ MIN_OPACITY = 0.5
 
 #: Pyramid levels narrower than this many pixels are skipped.
 MIN_LEVEL_WIDTH = 40
-
-
-def pose_deviation(a: Tensor, b: Tensor) -> tuple[float, float]:
-    """Distance (metres) and rotation angle (degrees) between ``(4, 4)`` poses ``a`` and ``b``."""
-    translation, angle = geometry.pose_difference(a, b)
-    return translation, math.degrees(angle)
 
 
 def open3d_intrinsics(intrinsics: Intrinsics) -> Any:
@@ -451,14 +444,9 @@ class RgbdOdometryTracker(FrozenMapTracker):
                 rmse,
                 n_iter,
             )
-        dist, angle = pose_deviation(init, pose)
-        if dist > self.max_translation or angle > self.max_rotation_deg:
-            return fail(
-                f"implausible jump from the prediction: {dist:.3f} m, {angle:.1f} deg "
-                f"(limits {self.max_translation} m, {self.max_rotation_deg} deg)",
-                rmse,
-                n_iter,
-            )
+        jump = self.implausible_jump(init, pose)
+        if jump is not None:
+            return fail(jump, rmse, n_iter)
         return TrackResult(pose, rmse, n_iter, good_fraction=None)
 
 

@@ -28,26 +28,46 @@ class TrackerConfig:
 
 
 @dataclass
-class ImapTrackerConfig(TrackerConfig):
+class FrozenMapTrackerConfig(TrackerConfig):
+    """Settings shared by the trackers that start from a prediction and read the map.
+
+    Base of the ``imap``, ``rgbd_odometry`` and ``hybrid`` configs
+    (:class:`ffframework.slam.tracker.FrozenMapTracker`), so each default is stated once.
+
+    Attributes:
+        constant_velocity: Start from the constant-velocity prediction (else from the
+            previous pose).
+        min_valid_pixels: Fewer valid-depth pixels than this is a tracking failure.
+        max_translation: A pose more than this many metres from the prediction is an
+            implausible jump (tracking failure).
+        max_rotation_deg: Same for rotation, degrees.
+        n_coarse: Coarse samples per ray when the tracker renders the map (null: the
+            renderer's own setting).
+        n_fine: Same for fine samples.
+    """
+
+    constant_velocity: bool = True
+    min_valid_pixels: int = 30
+    max_translation: float = 0.3
+    max_rotation_deg: float = 30.0
+    n_coarse: int | None = None
+    n_fine: int | None = None
+
+
+@dataclass
+class ImapTrackerConfig(FrozenMapTrackerConfig):
     """Config of :class:`ffframework.slam.tracker.ImapTracker`.
+
+    The prediction, failure checks and sample counts are :class:`FrozenMapTrackerConfig`'s.
 
     Attributes:
         iterations: Adam iterations per frame.
         n_pixels: Pixels (with valid depth) sampled uniformly per frame.
         lr: Adam learning rate of the se(3) increment (metres / radians).
-        constant_velocity: Initialise from the constant-velocity prediction
-            (else from the previous pose).
-        min_valid_pixels: Fewer valid-depth pixels than this is a tracking failure.
-        max_translation: A pose more than this many metres from the previous one is
-            an implausible jump (tracking failure).
-        max_rotation_deg: Same for rotation, degrees.
         max_loss_growth: Final loss above ``max_loss_growth x`` the initial loss is a
             blow-up (tracking failure).
         good_threshold: Normalised depth error below which a pixel counts as "good"
             for :attr:`TrackResult.good_fraction` (iMAP keyframe statistic, 0.1).
-        n_coarse: Optional coarse-sample count used by the tracking copy of the
-            renderer (None keeps the renderer's own setting).
-        n_fine: Same for fine samples.
         lr_decay: The learning rate decays geometrically from ``lr`` to ``lr * lr_decay``
             over the iterations (Adam's steps stay about ``lr`` long, so a constant rate
             leaves the pose jittering by about ``lr``).
@@ -63,21 +83,18 @@ class ImapTrackerConfig(TrackerConfig):
     iterations: int = 20
     n_pixels: int = 200
     lr: float = 0.01
-    constant_velocity: bool = True
-    min_valid_pixels: int = 30
-    max_translation: float = 0.3
-    max_rotation_deg: float = 30.0
     max_loss_growth: float = 4.0
     good_threshold: float = 0.1
-    n_coarse: int | None = None
-    n_fine: int | None = None
     lr_decay: float = 0.1
     min_good_fraction: float = 0.0
 
 
 @dataclass
-class RgbdOdometryTrackerConfig(TrackerConfig):
+class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
     """Config of :class:`ffframework.slam.odometry.RgbdOdometryTracker`.
+
+    The prediction, the jump and valid-pixel checks and the sample counts of the model
+    view are :class:`FrozenMapTrackerConfig`'s.
 
     Attributes:
         reference: ``keyframe`` (the newest keyframe's images at its mapper-optimised
@@ -96,14 +113,7 @@ class RgbdOdometryTrackerConfig(TrackerConfig):
             of the image reduction).
         depth_huber_delta: Huber threshold of the depth residual, metres.
         intensity_huber_delta: Huber threshold of the intensity residual (intensity in [0, 1]).
-        constant_velocity: Start from the constant-velocity prediction (else the previous pose).
-        min_valid_pixels: Fewer valid-depth pixels than this is a tracking failure.
         min_fitness: A smaller share of inlier pixels is a tracking failure (lost).
-        max_translation: A pose more than this many metres from the prediction is an
-            implausible jump (tracking failure).
-        max_rotation_deg: Same for rotation, degrees.
-        n_coarse: Coarse samples per ray when rendering the model view (null: the renderer's).
-        n_fine: Same for fine samples.
         chunk: Rays per renderer call when rendering the model view.
     """
 
@@ -115,13 +125,7 @@ class RgbdOdometryTrackerConfig(TrackerConfig):
     depth_diff: float = 0.07
     depth_huber_delta: float = 0.05
     intensity_huber_delta: float = 0.1
-    constant_velocity: bool = True
-    min_valid_pixels: int = 30
     min_fitness: float = 0.05
-    max_translation: float = 0.3
-    max_rotation_deg: float = 30.0
-    n_coarse: int | None = None
-    n_fine: int | None = None
     chunk: int = 8192
 
 

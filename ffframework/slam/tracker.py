@@ -58,10 +58,6 @@ def constant_velocity_prediction(
     return pred.to(pb.dtype)
 
 
-def _rotation_angle_deg(rel: Tensor) -> float:
-    return math.degrees(geometry.rotation_angle(rel[:3, :3]))
-
-
 class FrozenMapTracker(Tracker):
     """Shared by the trackers that read a frozen copy of the map and start from a prediction.
 
@@ -73,6 +69,8 @@ class FrozenMapTracker(Tracker):
     constant_velocity: bool = True
     n_coarse: int | None = None
     n_fine: int | None = None
+    max_translation: float = 0.3
+    max_rotation_deg: float = 30.0
     _snapshot: tuple[Any, Any] | None = None
     _version: int = -1
 
@@ -95,6 +93,22 @@ class FrozenMapTracker(Tracker):
                 f"{self.label}: no previous good pose; the loop must bootstrap the first frame"
             )
         return constant_velocity_prediction(recent, float(frame.timestamp))
+
+    def implausible_jump(self, prediction: Tensor, pose: Tensor) -> str | None:
+        """Why ``pose`` lies too far from ``prediction`` to be believed, or None.
+
+        Args:
+            prediction: ``(4, 4)`` pose the tracking started from.
+            pose: ``(4, 4)`` pose it ended at.
+        """
+        dist, angle = geometry.pose_difference(prediction, pose)
+        angle = math.degrees(angle)
+        if dist <= self.max_translation and angle <= self.max_rotation_deg:
+            return None
+        return (
+            f"implausible jump from the prediction: {dist:.3f} m, {angle:.1f} deg "
+            f"(limits {self.max_translation} m, {self.max_rotation_deg} deg)"
+        )
 
 
 class ImapTracker(FrozenMapTracker):
@@ -241,16 +255,9 @@ class ImapTracker(FrozenMapTracker):
             return fail("non-finite loss at the optimised pose", loss1, it)
         if loss1 > self.max_loss_growth * max(loss0, 1e-6):
             return fail(f"loss blew up from {loss0:.4g} to {loss1:.4g}", loss1, it)
-        rel = geometry.invert_pose(init.to(torch.float64)) @ pose.to(torch.float64)
-        dist = float(rel[:3, 3].norm())
-        angle = _rotation_angle_deg(rel)
-        if dist > self.max_translation or angle > self.max_rotation_deg:
-            return fail(
-                f"implausible jump from the prediction: {dist:.3f} m, {angle:.1f} deg "
-                f"(limits {self.max_translation} m, {self.max_rotation_deg} deg)",
-                loss1,
-                it,
-            )
+        jump = self.implausible_jump(init, pose)
+        if jump is not None:
+            return fail(jump, loss1, it)
         if good < self.min_good_fraction:
             return fail(
                 f"the frame does not fit the map: {100 * good:.0f}% of the pixels agree with it "

@@ -221,13 +221,14 @@ def test_too_few_valid_pixels_is_a_failure_with_the_last_good_pose():
     for tracker in (RgbdOdometryTracker(), HybridTracker()):
         res = tracker.track(frame, st)
         assert res.diverged and "valid depth" in res.message
-        assert torch.equal(res.pose, good)
+        assert torch.equal(res.pose, good)  # the stored pose handed back: no arithmetic
 
 
 def test_an_implausible_jump_is_a_failure(office):
     st = _state(office)
     res = _odometry(reference="keyframe", max_translation=1e-4).track(office[4], st)
     assert res.diverged and "implausible jump" in res.message
+    # a failure hands back the last good pose as stored (no arithmetic): exact
     assert torch.equal(res.pose, office[0].pose_gt.to(torch.float32))
 
 

@@ -5,6 +5,7 @@ Uses the tiny fitted map of ``conftest.py`` (keyframes 0, 2, 4 of 40x30, no clas
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -343,15 +344,36 @@ def _reader(stream, lines: queue.Queue) -> None:
     stream.close()
 
 
-def _start(cmd):
-    """``(process, its output lines queue, log)`` of ``cmd`` with the test's web token."""
+@contextlib.contextmanager
+def _label_web(map_path, tmp_path, *overrides):
+    """``ffusion label map=... ui=web`` with the test's token: ``(process, lines, log)``.
+
+    The process is killed on the way out if it still runs.
+    """
+    cmd = [
+        sys.executable,
+        "-m",
+        "ffframework.cli.main",
+        "label",
+        f"map={map_path}",
+        "ui=web",
+        "web.port=0",
+        *overrides,
+        f"out={tmp_path / 'lab'}",
+        f"hydra.run.dir={tmp_path / 'h'}",
+    ]
     env = dict(os.environ, OMP_NUM_THREADS="1", FFUSION_WEB_TOKEN=TOKEN)
     proc = subprocess.Popen(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
     )
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=_reader, args=(proc.stdout, lines), daemon=True).start()
-    return proc, lines, []
+    try:
+        yield proc, lines, []
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
 
 
 def _wait_for_url(proc, lines, log, deadline_s=180.0):
@@ -395,21 +417,7 @@ def test_label_ui_web_command_serves_until_ctrl_c(fitted, frames, tmp_path):
     _, path = fitted
     clicks = tmp_path / "clicks.json"
     save_clicks(clicks, [object_click(frames[0], 2, "blue_box")])
-    cmd = [
-        sys.executable,
-        "-m",
-        "ffframework.cli.main",
-        "label",
-        f"map={path}",
-        f"clicks={clicks}",
-        "ui=web",
-        "web.port=0",
-        "train.steps=20",
-        f"out={tmp_path / 'lab'}",
-        f"hydra.run.dir={tmp_path / 'h'}",
-    ]
-    proc, lines, log = _start(cmd)
-    try:
+    with _label_web(path, tmp_path, f"clicks={clicks}", "train.steps=20") as (proc, lines, log):
         url = _wait_for_url(proc, lines, log)
         base, token = url.split("?token=")
         assert token == TOKEN  # the environment's token
@@ -425,10 +433,6 @@ def test_label_ui_web_command_serves_until_ctrl_c(fitted, frames, tmp_path):
         rc = _wait_after_ctrl_c(proc, lines, log)
         assert rc == 0, "".join(log)
         assert "not saved" in "".join(log)  # the file's clicks were trained in, not saved
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
     assert not (tmp_path / "lab" / "map.pt").exists()
     saved = [p for p in (tmp_path / "h").rglob("*") if p.is_file()]
     assert any(p.name == "config.yaml" for p in saved), saved
@@ -441,20 +445,7 @@ def test_ctrl_c_stops_label_ui_web_while_a_click_is_training(fitted, frames, tmp
     import httpx
 
     _, path = fitted
-    cmd = [
-        sys.executable,
-        "-m",
-        "ffframework.cli.main",
-        "label",
-        f"map={path}",
-        "ui=web",
-        "web.port=0",
-        "train.steps=1000000",
-        f"out={tmp_path / 'lab'}",
-        f"hydra.run.dir={tmp_path / 'h'}",
-    ]
-    proc, lines, log = _start(cmd)
-    try:
+    with _label_web(path, tmp_path, "train.steps=1000000") as (proc, lines, log):
         url = _wait_for_url(proc, lines, log)
         base = url.split("?token=")[0]
         headers = {"Authorization": f"Bearer {TOKEN}", "Origin": base.rstrip("/")}
@@ -468,8 +459,4 @@ def test_ctrl_c_stops_label_ui_web_while_a_click_is_training(fitted, frames, tmp
         rc = _wait_after_ctrl_c(proc, lines, log)
         assert rc == 0, "".join(log)
         assert "not saved" in "".join(log)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
     assert not (tmp_path / "lab" / "map.pt").exists()
