@@ -4,8 +4,13 @@
 #   ffusion eval experiment=coverage
 #   ffusion eval -m experiment=coverage frontend=efficientnet_lite0,dinov2_s14 seed=0,1,2 hydra/launcher=joblib
 #   ffusion eval dataset=threedmatch dataset.path=DIR dataset.labels=LDIR clicks=FILE
+# The schema (ffframework/config/run.py: EvalRunConfig) is the run's plus `eval`. It must
+# come after `run` (a schema can only be merged into its base class) and keeps the run's
+# values because they are the schema's own defaults; run.yaml sets only component
+# options, which the schema leaves open (tests/unit/config/test_run_schema.py checks it).
 defaults:
   - run
+  - eval_schema
   - _self_
   - experiment: null
 

@@ -10,6 +10,9 @@
 defaults:
   - common
   - _self_
+  - shared/web          # web.* server settings of `ffusion run` (ffframework/config/run.py: WebConfig)
+  - shared/mesh         # mesh.*: conf/shared/mesh.yaml (also used by `ffusion export`)
+  - shared/points       # points.*: conf/shared/points.yaml
 
 map: ???              # a saved map (map.pt written by `ffusion run`)
 clicks: null          # JSON/YAML list of {frame, u, v, class}; frames need a pose in the map
@@ -22,12 +25,8 @@ save_map: true        # write the relabelled map.pt
 export: true          # write mesh.ply / points.ply with the new labels
 chunk: 65536
 
-web:                  # ui=web (docs/ui.md); overlays show the semantic head
-  host: 127.0.0.1       # bind address (0.0.0.0: every interface)
-  port: 8765            # 0 picks a free port
-  allowed_hosts: []     # further names the page is opened by (Host check), e.g. [robot.local]
-  token_file: null      # file holding the access token; else $FFUSION_WEB_TOKEN, else generated
-  overlay_width: 160    # overlays are rendered at this width
+web:                  # ui=web (docs/ui.md); overlays show the semantic head. host, port,
+                      # allowed_hosts, token_file and overlay_width: as `ffusion run`'s
   keep_open_s: -1       # serve this many seconds (-1: until Ctrl-C)
 
 train:
@@ -36,28 +35,3 @@ train:
   weight_decay: 0.0
   patch_radius: 0     # also supervise pixels within this radius of each click (0 = paper)
   replace: false      # forget the map's own classes and clicks first
-
-mesh:
-  enabled: true
-  method: density
-  resolution: 128
-  level_from: surface
-  surface_quantile: 0.5
-  iso: 0.5
-  delta: null
-  level: null
-  bounds: null
-  margin: 0.05
-  cull: surface
-  surface_band: null
-  view_stride: 0
-  render_downscale: 1
-  colour: auto
-
-points:
-  enabled: true
-  source: views
-  downscale: 4
-  min_acc: 0.5
-  max_points: 200000
-  colour: auto

@@ -49,7 +49,50 @@ __all__ = [
     "KeyframePolicy",
     "LabelHead",
     "Visualizer",
+    "check_shape",
 ]
+
+
+# --------------------------------------------------------------------------- shape checks
+
+
+def check_shape(value: Any, expected: Sequence[Any], name: str) -> None:
+    """Raise unless ``value.shape`` matches ``expected``.
+
+    Args:
+        value: A tensor or array (anything with ``.shape``).
+        expected: One entry per dimension: an ``int`` the size must equal, ``None``
+            for any size, or a ``str`` for any size named in the message (``"H"``,
+            ``"W"``, ``"k"``; names are not compared with each other). A leading
+            ``...`` stands for any number of leading dimensions, as in ``(..., 3)``.
+        name: What ``value`` is, as the message names it (e.g. ``"query_field: points"``).
+
+    Raises:
+        ValueError: ``"<name> must have shape (H, W, 3), got (4, 5)"``.
+    """
+    shape = tuple(int(n) for n in value.shape)
+    dims = tuple(expected)
+    leading = bool(dims) and dims[0] is Ellipsis
+    fixed = dims[1:] if leading else dims
+    ok = len(shape) >= len(fixed) if leading else len(shape) == len(fixed)
+    if ok and fixed:
+        tail = shape[len(shape) - len(fixed) :]
+        ok = all(
+            e is None or isinstance(e, str) or int(e) == n for e, n in zip(fixed, tail, strict=True)
+        )
+    if not ok:
+        parts = [
+            "..."
+            if e is Ellipsis
+            else "*"
+            if e is None
+            else e
+            if isinstance(e, str)
+            else str(int(e))
+            for e in dims
+        ]
+        want = f"({parts[0]},)" if len(parts) == 1 else f"({', '.join(parts)})"
+        raise ValueError(f"{name} must have shape {want}, got {shape}")
 
 
 # --------------------------------------------------------------------------- data types

@@ -13,15 +13,15 @@ from collections.abc import Sequence
 
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "render": (
-        "ffframework.renderers.bench",
+        "ffframework.bench.render",
         "mapping-step cost of naive vs latent rendering over k",
     ),
-    "frontend": ("ffframework.frontends.bench", "ms per 640x480 frame of each feature front-end"),
+    "frontend": ("ffframework.bench.frontend", "ms per 640x480 frame of each feature front-end"),
     "slam": (
-        "ffframework.slam.bench",
+        "ffframework.bench.slam",
         "ATE and real-time rates of the online loop on real sequences",
     ),
-    "viz": ("ffframework.viz.bench", "per-frame cost of rerun logging (light items, renders, map)"),
+    "viz": ("ffframework.bench.viz", "per-frame cost of rerun logging (light items, renders, map)"),
 }
 
 

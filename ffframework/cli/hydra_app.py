@@ -7,15 +7,15 @@ import importlib
 import re
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
+from ffframework.cli.targets import load_target
+from ffframework.config.compose import CONF_DIR, register_schemas
 from ffframework.plugins import registry
 from ffframework.plugins.spec import GROUPS
 
 #: Hydra's YAML tree: ``ffframework/conf`` (a link to the repository's ``conf/`` in a
 #: checkout, a copy inside an installed wheel).
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 _SIMPLE_VALUE = re.compile(r"^[A-Za-z0-9_\-]+(,[A-Za-z0-9_\-]+)*$")
 
@@ -44,7 +44,7 @@ def validate_group_overrides(overrides: Sequence[str]) -> None:
 def one_line_errors(name: str, task: Callable[[Any], Any]) -> Callable[[Any], Any]:
     """``task`` with a bad map file reported as one line (``ffusion NAME: ...``), exit 1.
 
-    A :class:`ffframework.slam.persistence.MapFormatError` (an unreadable, corrupt or
+    A :class:`ffframework.mapfile.format.MapFormatError` (an unreadable, corrupt or
     crafted map) is the user's input, not a bug: no traceback.
     """
 
@@ -53,7 +53,7 @@ def one_line_errors(name: str, task: Callable[[Any], Any]) -> Callable[[Any], An
         try:
             return task(cfg)
         except Exception as exc:
-            persistence = sys.modules.get("ffframework.slam.persistence")
+            persistence = sys.modules.get("ffframework.mapfile.format")
             if persistence is not None and isinstance(exc, persistence.MapFormatError):
                 raise SystemExit(f"ffusion {name}: {exc}") from exc
             raise
@@ -101,10 +101,8 @@ def run_hydra_command(name: str, config_name: str, target: str, args: Sequence[s
         return 1
     import hydra
 
-    from ffframework.cli.main import _load
-
-    registry.register_configstore()
-    task = one_line_errors(name, _load(target))
+    register_schemas()
+    task = one_line_errors(name, load_target(target))
     argv0 = sys.argv
     sys.argv = [f"ffusion {name}", *args]
     try:

@@ -15,6 +15,8 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from ffframework.cli.targets import load_target
+
 
 @dataclass(frozen=True)
 class Command:
@@ -46,29 +48,29 @@ class Command:
 COMMANDS: tuple[Command, ...] = (
     Command("list", "ffframework.cli.list_cmd:main", "list every option of every config group"),
     Command(
-        "run", "ffframework.slam.app:run_task", "run the online SLAM + feature fusion system", "run"
+        "run", "ffframework.cli.run:run_task", "run the online SLAM + feature fusion system", "run"
     ),
     Command(
         "synth",
-        "ffframework.datasets.synthetic_cli:synth_task",
+        "ffframework.cli.synth:synth_task",
         "generate a synthetic tabletop scene",
         "synth",
     ),
     Command(
         "eval",
-        "ffframework.eval.app:eval_task",
+        "ffframework.cli.eval:eval_task",
         "run an evaluation experiment (mIoU vs baselines)",
         "eval",
     ),
     Command(
         "label",
-        "ffframework.labels.offline:label_task",
+        "ffframework.cli.label:label_task",
         "relabel a saved map offline from clicks",
         "label",
     ),
     Command(
         "export",
-        "ffframework.viz.export:export_task",
+        "ffframework.cli.export:export_task",
         "export a saved map as a labelled mesh / point cloud",
         "export",
     ),
@@ -79,7 +81,7 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command(
         "check",
-        "ffframework.datasets.check:main",
+        "ffframework.cli.check:main",
         "check that a dataset loads and its frames agree",
     ),
 )
@@ -109,11 +111,6 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
-def _load(target: str):
-    module, func = target.split(":")
-    return getattr(importlib.import_module(module), func)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ffusion``; returns the process exit code."""
     args = list(sys.argv[1:] if argv is None else argv)
@@ -126,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ffusion {__version__}")
         return 0
     if args[:2] == ["eval", "summarize"]:  # a plain command inside the Hydra-driven `eval`
-        return int(_load("ffframework.eval.summarize:main")(args[2:]) or 0)
+        return int(load_target("ffframework.cli.eval:summarize_main")(args[2:]) or 0)
     by_name = {c.name: c for c in COMMANDS if c.available}
     cmd = by_name.get(args[0])
     if cmd is None:
@@ -136,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 2
     if cmd.config_name is None:
-        return int(_load(cmd.target)(args[1:]) or 0)
+        return int(load_target(cmd.target)(args[1:]) or 0)
     from ffframework.cli.hydra_app import run_hydra_command
 
     return run_hydra_command(cmd.name, cmd.config_name, cmd.target, args[1:])

@@ -1,6 +1,6 @@
 """Check that a dataset loads and that its conventions are right.
 
-``python -m ffframework.datasets.check OPTION PATH [key=value ...]`` builds dataset
+``ffusion check OPTION PATH [key=value ...]`` (:mod:`ffframework.cli.check`) builds dataset
 option ``OPTION`` (``tum``, ``threedmatch``, ...) on ``PATH`` with the given
 overrides, prints a summary (frames, intrinsics, depth range and coverage, poses)
 and compares two frames: their depth back-projected and moved by their poses must
@@ -16,8 +16,6 @@ valid value. The exit status is 1 when it finds any (or the dataset does not loa
 
 from __future__ import annotations
 
-import argparse
-import sys
 from collections.abc import Sequence
 from typing import Any
 
@@ -25,7 +23,7 @@ import numpy as np
 
 from ffframework.interfaces import Frame, RGBDDataset
 
-__all__ = ["pair_agreement", "scan_frames", "summary", "verdict", "main"]
+__all__ = ["pair_agreement", "scan_frames", "summary", "verdict"]
 
 
 def _world_points(frame: Frame, invert: bool) -> np.ndarray:
@@ -154,64 +152,3 @@ def verdict(info: dict[str, Any]) -> str:
         "intrinsics, and the pose convention (OpenCV axes: x right, y down, z forward); far, "
         "noisy depth also raises this number (try dataset.depth_trunc=3)"
     )
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m ffframework.datasets.check OPTION PATH [key=value ...]``."""
-    import yaml
-
-    from ffframework.plugins import registry
-
-    parser = argparse.ArgumentParser(
-        prog="python -m ffframework.datasets.check", description=__doc__
-    )
-    parser.add_argument(
-        "option", help="dataset option: " + ", ".join(registry.available("dataset"))
-    )
-    parser.add_argument("path", help="dataset folder")
-    parser.add_argument("overrides", nargs="*", help="dataset options as key=value (YAML values)")
-    parser.add_argument("--pair", type=int, nargs=2, metavar=("I", "J"), help="frames to compare")
-    parser.add_argument(
-        "--no-scan", action="store_true", help="do not decode every frame to list the bad ones"
-    )
-    ns = parser.parse_args(argv)
-    overrides: dict[str, Any] = {"path": ns.path}
-    for ov in ns.overrides:
-        if "=" not in ov:
-            parser.error(f"override {ov!r} must look like key=value")
-        k, v = ov.split("=", 1)
-        overrides[k] = yaml.safe_load(v)
-    from hydra.errors import InstantiationException
-
-    try:
-        if "on_bad_frame" in registry.config_for("dataset", ns.option):
-            overrides.setdefault("on_bad_frame", "skip")  # build even when frame 0 is bad
-        ds = registry.build_by_name("dataset", ns.option, overrides)
-        bad = [] if ns.no_scan else scan_frames(ds)
-        info = summary(ds, tuple(ns.pair) if ns.pair else None, [b["frame"] for b in bad])
-    except InstantiationException as exc:  # the reader's own error, wrapped by Hydra
-        cause = exc.__cause__ or exc
-        print(f"error: {cause}", file=sys.stderr)
-        return 1
-    except (OSError, ValueError, KeyError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    for k, v in info.items():
-        print(f"{k}: {v}")
-    if not ns.no_scan:
-        print(f"bad_frames: {len(bad)} of {len(ds)}")
-        for b in bad:
-            print(f"  frame {b['frame']} (id {b['id']}): {b['file']}: {b['reason']}")
-    print(f"verdict: {verdict(info)}")
-    if bad:
-        print(
-            f"verdict: {len(bad)} frames cannot be used; `ffusion run` skips them "
-            "(dataset.on_bad_frame=skip, the default) or stops at the first "
-            "(dataset.on_bad_frame=error)"
-        )
-        return 1
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -4,6 +4,11 @@ A click file is a JSON or YAML list of ``{frame, u, v, class}`` mappings: frame
 index in the dataset, pixel coordinates in ffframework's convention (``u`` =
 column, ``v`` = row, pixel centres at ``+0.5``), class name. The synthetic
 generator writes ``clicks.json`` next to its frames.
+
+:func:`check_pixel` is the one pixel check of a click (finite, inside the image,
+valid depth) used by the click files' validation (:mod:`ffframework.labels.clicks`),
+the running system (``OnlineSystem.add_click``) and the web UI; each words the
+problem for its own users.
 """
 
 from __future__ import annotations
@@ -52,6 +57,71 @@ def class_name_problem(name: object) -> str | None:
                 f"class name {name!r} contains the control character U+{ord(ch):04X}; "
                 "use printable characters only"
             )
+    return None
+
+
+#: :attr:`PixelProblem.kind` values. The first two are errors (the click cannot be
+#: used), the last a warning (the click is used, its ray is still supervised).
+NOT_FINITE, OUTSIDE, NO_DEPTH = "not_finite", "outside", "no_depth"
+
+
+@dataclass(frozen=True)
+class PixelProblem:
+    """What is wrong with a clicked pixel (see :func:`check_pixel`).
+
+    Attributes:
+        kind: :data:`NOT_FINITE`, :data:`OUTSIDE` or :data:`NO_DEPTH`.
+        u: Column coordinate as given.
+        v: Row coordinate as given.
+        width: Image width (None when no image size was given).
+        height: Image height (None when no image size was given).
+    """
+
+    kind: str
+    u: float
+    v: float
+    width: int | None = None
+    height: int | None = None
+
+    @property
+    def is_error(self) -> bool:
+        """True when the click cannot be used (not finite, outside the image)."""
+        return self.kind != NO_DEPTH
+
+
+def check_pixel(
+    u: float, v: float, hw: tuple[int, int] | None = None, depth: Any | None = None
+) -> PixelProblem | None:
+    """The problem of the clicked pixel ``(u, v)``, or None when it is fine.
+
+    The checks, in order: ``u`` and ``v`` are finite; with ``hw`` the pixel lies in
+    the image (``0 <= u < W``, ``0 <= v < H``); with ``depth`` the depth at the
+    pixel is finite and positive (an invalid depth is only a warning).
+
+    Args:
+        u: Column coordinate (pixel centres at ``+0.5``).
+        v: Row coordinate.
+        hw: ``(H, W)`` of the clicked image, when known.
+        depth: ``(H, W)`` depth (tensor or array, ``0`` = invalid); needs ``hw``.
+
+    Returns:
+        The first problem found, or None.
+
+    Raises:
+        TypeError, ValueError: ``u`` or ``v`` is not a number.
+    """
+    fu, fv = float(u), float(v)
+    h, w = (None, None) if hw is None else hw
+    if not (math.isfinite(fu) and math.isfinite(fv)):
+        return PixelProblem(NOT_FINITE, u, v, w, h)
+    if h is None or w is None:
+        return None
+    if not (0 <= fu < w and 0 <= fv < h):
+        return PixelProblem(OUTSIDE, u, v, w, h)
+    if depth is not None:
+        d = float(depth[int(fv), int(fu)])
+        if not (math.isfinite(d) and d > 0):
+            return PixelProblem(NO_DEPTH, u, v, w, h)
     return None
 
 

@@ -13,14 +13,30 @@ is the clicked part's take the part's class (e.g. ``mug`` -> ``mug`` + ``mug_han
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
-__all__ = ["label_names", "remap_labels", "split_part", "IGNORE"]
+__all__ = ["label_names", "remap_labels", "split_part", "PartSplit", "IGNORE"]
 
 #: Ignore value of remapped ground truth (also the datasets' default ``ignore_label``).
 IGNORE = 255
+
+
+@dataclass(frozen=True)
+class PartSplit:
+    """A class split into a part (the specialization experiment).
+
+    Attributes:
+        parent: Name of the whole-object class (``mug``).
+        part_class: Name of the part class the part click defines (``mug_handle``).
+        part_values: Part ids (``extras["part"]``) of that part.
+    """
+
+    parent: str
+    part_class: str
+    part_values: tuple[int, ...]
 
 
 def label_names(

@@ -11,8 +11,9 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ffframework.bench_report import markdown_table, write_json_atomic
-from ffframework.viz.palette import class_colour, colourise_labels
+from ffframework.io.atomic import write_json
+from ffframework.io.tables import markdown_table
+from ffframework.viz.palette import blend_overlay, class_colour, colourise_labels
 
 __all__ = [
     "colourise",
@@ -82,10 +83,16 @@ def overlay_panel(
     tiles.append(("image", np.asarray(img)))
     for title, ids in panels.items():
         ids = np.asarray(ids.detach().cpu().numpy() if hasattr(ids, "detach") else ids)
-        colour = colourise(ids, num_classes)
-        valid = ((ids >= 0) & (ids < num_classes))[..., None]
-        blend = np.where(valid, (alpha * colour + (1 - alpha) * base).round(), base * 0.35)
-        tiles.append((title, blend.astype(np.uint8)))
+        blend = blend_overlay(
+            base,
+            ids,
+            alpha,
+            num_classes=num_classes,
+            unlabelled=0.35,
+            rounding="nearest",
+            dtype=np.float64,
+        )
+        tiles.append((title, blend))
     legend_h = title_h
     canvas = Image.new("RGB", (w * len(tiles), h + title_h + legend_h), (255, 255, 255))
     d = ImageDraw.Draw(canvas)
@@ -157,7 +164,7 @@ def write_results(out_dir: Path, results: dict[str, Any], markdown: str) -> tupl
     """Write ``results.json`` (atomically) and ``results.md`` into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     js = out_dir / "results.json"
-    write_json_atomic(js, results)
+    write_json(js, results)
     md = out_dir / "results.md"
     md.write_text(markdown)
     return js, md

@@ -26,13 +26,22 @@ import numpy as np
 import torch
 
 from ffframework.datasets.clicks import Click
-from ffframework.eval.scoring import EvalFrames
+from ffframework.eval.frames import EvalFrames
 from ffframework.labels.baselines import FeatureKNN2D
 from ffframework.labels.clicks import ClickSchedule, ClickWarning
 from ffframework.labels.segment import classify_view, refit_head
 from ffframework.plugins import registry
 
-__all__ = ["MethodRun", "run_fused", "run_knn_2d", "system_config", "build_head"]
+__all__ = [
+    "MethodRun",
+    "run_fused",
+    "run_knn_2d",
+    "system_config",
+    "build_head",
+    "readout_heads",
+    "readout_settings",
+    "frontend_name",
+]
 
 
 @dataclass
@@ -68,7 +77,7 @@ def system_config(
     sys_cfg = copy.deepcopy(cfg)
     with open_dict(sys_cfg):
         if frontend is not None and (
-            sys_cfg.get("frontend") is None or _name_of(sys_cfg.frontend) != frontend
+            sys_cfg.get("frontend") is None or frontend_name(sys_cfg.frontend) != frontend
         ):
             sys_cfg.frontend = registry.config_for("frontend", frontend)
         sys_cfg.mode = "lockstep"
@@ -85,7 +94,8 @@ def system_config(
     return sys_cfg
 
 
-def _name_of(node: Any) -> str | None:
+def frontend_name(node: Any) -> str | None:
+    """The front-end option name whose config has ``node``'s ``_target_`` (None: no such option)."""
     target = node.get("_target_") if hasattr(node, "get") else None
     for name, plugin in registry.discover()["frontend"].items():
         if plugin.spec.target == target:
@@ -116,12 +126,31 @@ def _snapshot(system: Any, heads: Mapping[str, Any]) -> _MapSnapshot:
     return _MapSnapshot(scene, renderer, dict(heads), list(system.state.class_names))
 
 
+def readout_settings(cfg: Any) -> dict[str, Any]:
+    """The ``segmentation.readout`` settings of ``cfg`` as :func:`classify_view` keywords.
+
+    Empty (the full readout) when the config has no ``segmentation`` block.
+    """
+    from ffframework.eval.options import option
+
+    mode = option(cfg, "segmentation.readout")
+    if mode is None:
+        return {}
+    return {
+        "readout": str(mode),
+        "band_samples": int(option(cfg, "segmentation.band_samples")),
+        "band": option(cfg, "segmentation.band"),
+        "hole_stride": int(option(cfg, "segmentation.hole_stride")),
+    }
+
+
 def _readout(
     system: Any,
     snap: _MapSnapshot,
     frames: EvalFrames,
     intrinsics: Any,
     chunk: int,
+    readout: Mapping[str, Any] | None = None,
 ) -> dict[str, dict[int, np.ndarray]]:
     """Render every scored frame with ``snap``'s map at its final pose; classify with its heads.
 
@@ -158,11 +187,36 @@ def _readout(
             state.far,
             depth=frames.depth[i],
             chunk=chunk,
+            **dict(readout or {}),
         )
         for name, ids in preds.items():
             ids = lut[torch.where(ids < 0, torch.full_like(ids, len(lut) - 1), ids)]
             out[name][i] = ids.numpy().astype(np.int16)
     return out
+
+
+def readout_heads(
+    system: Any,
+    heads: Mapping[str, Any],
+    frames: EvalFrames,
+    intrinsics: Any,
+    chunk: int = 4096,
+    readout: Mapping[str, Any] | None = None,
+) -> dict[str, dict[int, np.ndarray]]:
+    """Fit ``heads`` on the system's clicks and read every scored frame out with each.
+
+    Args:
+        system: The online system after its run.
+        heads: Head name -> built label head (see :func:`build_head`).
+        frames: The scored frames.
+        intrinsics: The dataset's camera intrinsics (scaled to the frames' size if needed).
+        chunk: Rays per render call.
+        readout: :func:`classify_view` readout keywords (:func:`readout_settings`).
+
+    Returns:
+        head name -> frame -> ``(H, W)`` int16 class ids of ``frames.classes`` (-1: none).
+    """
+    return _readout(system, _snapshot(system, heads), frames, intrinsics, chunk, readout)
 
 
 def run_fused(
@@ -232,9 +286,10 @@ def run_fused(
             progress(i + 1, n)
     run_s = time.perf_counter() - t0
     t1 = time.perf_counter()
-    preds = _readout(system, _snapshot(system, head_objs), frames, dataset.intrinsics, chunk)
+    readout = readout_settings(cfg)
+    preds = readout_heads(system, head_objs, frames, dataset.intrinsics, chunk, readout)
     snap_preds = {
-        label: _readout(system, sn, frames, dataset.intrinsics, chunk)
+        label: _readout(system, sn, frames, dataset.intrinsics, chunk, readout)
         for label, sn in snapshots.items()
     }
     read_s = time.perf_counter() - t1

@@ -1,4 +1,4 @@
-"""``ffusion eval summarize DIR``: one table of a sweep's results, mean and spread over seeds.
+"""One table of a sweep's results, mean and spread over seeds (``ffusion eval summarize DIR``).
 
 Every ``results.json`` below ``DIR`` (one per job of ``ffusion eval -m ...``) is read.
 Jobs that differ only in ``seed`` are pooled; other overrides of a job (read from its
@@ -10,7 +10,6 @@ per-seed means over scenes. Writes ``DIR/summary.json`` and ``DIR/summary.md``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from collections.abc import Sequence
@@ -19,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from ffframework.bench_report import markdown_table, write_json_atomic
 from ffframework.eval.report import fmt_pct
+from ffframework.io.tables import markdown_table
 
-__all__ = ["main", "summarize"]
+__all__ = ["summarize", "to_markdown"]
 
 _POOLED_KEYS = ("seed", "frontend", "eval.out", "hydra.", "eval.frontends")
 
@@ -141,30 +140,3 @@ def to_markdown(summary: dict[str, Any]) -> str:
         "deviation over seeds (number of seeds); `Mean` is over scenes, per seed.\n\n"
     )
     return head + markdown_table(recs, ["Method", *cols]) + "\n"
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``ffusion eval summarize DIR [--out DIR]``; returns the exit code."""
-    p = argparse.ArgumentParser(prog="ffusion eval summarize", description=__doc__.split("\n\n")[0])
-    p.add_argument(
-        "dir", type=Path, help="a sweep directory (multirun/eval/...) or any folder of results"
-    )
-    p.add_argument(
-        "--out", type=Path, default=None, help="where to write summary.{json,md} (default: DIR)"
-    )
-    args = p.parse_args(list(argv) if argv is not None else None)
-    if not args.dir.is_dir():
-        print(f"ffusion eval summarize: {args.dir} is not a directory")
-        return 2
-    try:
-        summary = summarize(args.dir)
-    except FileNotFoundError as exc:
-        print(exc)
-        return 1
-    out = args.out or args.dir
-    write_json_atomic(out / "summary.json", summary)
-    md = to_markdown(summary)
-    (out / "summary.md").write_text(md)
-    print(md)
-    print(f"wrote {out / 'summary.json'} and {out / 'summary.md'}")
-    return 0

@@ -29,7 +29,7 @@ from torch import Tensor
 
 from ffframework.datasets.clicks import Click
 from ffframework.frontends.sampling import sample_features
-from ffframework.interfaces import FrontEnd
+from ffframework.interfaces import FrontEnd, check_shape
 
 __all__ = ["FeatureKNN2D"]
 
@@ -59,8 +59,7 @@ class FeatureKNN2D:
     @torch.no_grad()
     def feature_map(self, rgb: Tensor) -> Tensor:
         """``(k, H', W')`` float32 front-end map of an ``(H, W, 3)`` image in [0, 1]."""
-        if rgb.ndim != 3 or rgb.shape[-1] != 3:
-            raise ValueError(f"feature_knn_2d: rgb must be (H, W, 3), got {tuple(rgb.shape)}")
+        check_shape(rgb, ("H", "W", 3), "feature_knn_2d: rgb")
         x = rgb.to(self.device, torch.float32).permute(2, 0, 1)[None]
         return self.frontend(x)[0].float()
 

@@ -23,12 +23,11 @@ keyframe seen earlier).
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
-from ffframework.datasets.clicks import Click, class_name_problem
+from ffframework.datasets.clicks import NO_DEPTH, OUTSIDE, Click, check_pixel, class_name_problem
 
 __all__ = [
     "ClickError",
@@ -96,35 +95,24 @@ def check_click(
         u, v = float(click.u), float(click.v)
     except (TypeError, ValueError):
         return [*out, ClickProblem(click, "error", f"{what}: coordinates are not numbers")]
-    if not (math.isfinite(u) and math.isfinite(v)):
+    if check_pixel(u, v) is not None:
         return [*out, ClickProblem(click, "error", f"{what}: coordinates are not finite")]
     if not isinstance(click.frame, int) or isinstance(click.frame, bool):
         return [*out, ClickProblem(click, "error", f"{what}: frame must be an integer")]
     if click.frame < 0 or (num_frames is not None and click.frame >= num_frames):
         known = f"the dataset has frames 0..{num_frames - 1}" if num_frames else "no such frame"
         return [*out, ClickProblem(click, "error", f"{what}: unknown frame ({known})")]
-    if image_hw is not None:
-        h, w = image_hw
-        if not (0 <= u < w and 0 <= v < h):
-            out.append(
-                ClickProblem(
-                    click,
-                    "error",
-                    f"{what}: outside the {w}x{h} image (u must be in [0, {w}), v in [0, {h}))",
-                )
-            )
-            return out
-        if depth is not None:
-            d = float(depth[int(v), int(u)])  # type: ignore[index]
-            if not (math.isfinite(d) and d > 0):
-                out.append(
-                    ClickProblem(
-                        click,
-                        "warning",
-                        f"{what}: no valid depth at that pixel; the click is used, but check it "
-                        "lands on the object (depth holes, black or glossy surfaces)",
-                    )
-                )
+    problem = None if image_hw is None else check_pixel(u, v, image_hw, depth)
+    if problem is not None and problem.kind == OUTSIDE:
+        w, h = problem.width, problem.height
+        message = f"{what}: outside the {w}x{h} image (u must be in [0, {w}), v in [0, {h}))"
+        out.append(ClickProblem(click, "error", message))
+    elif problem is not None and problem.kind == NO_DEPTH:
+        message = (
+            f"{what}: no valid depth at that pixel; the click is used, but check it "
+            "lands on the object (depth holes, black or glossy surfaces)"
+        )
+        out.append(ClickProblem(click, "warning", message))
     return out
 
 

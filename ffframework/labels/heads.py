@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
-from ffframework.interfaces import LabelHead, RenderOutput
+from ffframework.interfaces import LabelHead, RenderOutput, check_shape
 
 __all__ = [
     "ClickLabelHead",
@@ -59,11 +59,8 @@ def nearest_anchor(
     Returns:
         ``(N,)`` int64 class ids (``-1`` for every row when there is no anchor).
     """
-    if features.ndim != 2 or anchors.ndim != 2:
-        raise ValueError(
-            f"nearest_anchor: expected (N, k) features and (M, k) anchors, got "
-            f"{tuple(features.shape)} and {tuple(anchors.shape)}"
-        )
+    check_shape(features, ("N", "k"), "nearest_anchor: features")
+    check_shape(anchors, ("M", "k"), "nearest_anchor: anchors")
     if anchors.shape[0] != anchor_classes.shape[0]:
         raise ValueError(
             f"nearest_anchor: {anchors.shape[0]} anchors but "
@@ -90,7 +87,7 @@ class ClickLabelHead(LabelHead):
 
     Args:
         feature_dim: ``k`` of the decoded features (build-time kwarg, see
-            :func:`ffframework.plugins.contracts.label_head_kwargs`).
+            :func:`ffframework.assembly.label_head_kwargs`).
     """
 
     #: The :class:`RenderOutput` field the head reads.
@@ -271,11 +268,7 @@ class FeatureCosineHead(ClickLabelHead):
 
 
 def _check_fit(feats: Tensor, labels: Tensor, head: ClickLabelHead) -> None:
-    if labels.ndim != 1 or labels.shape[0] != feats.shape[0]:
-        raise ValueError(
-            f"{type(head).__name__}.fit: {feats.shape[0]} rendered click rays but labels of shape "
-            f"{tuple(labels.shape)}"
-        )
+    check_shape(labels, (feats.shape[0],), f"{type(head).__name__}.fit: labels (one per click ray)")
     if labels.numel() and int(labels.max()) >= head.num_classes:
         raise ValueError(
             f"{type(head).__name__}.fit: label {int(labels.max())} but only {head.num_classes} "

@@ -24,11 +24,10 @@ the relabelled ``map.pt`` and ``label.json``.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +36,7 @@ import torch
 from torch import Tensor, nn
 
 from ffframework.datasets.clicks import Click
-from ffframework.viz.mapfile import SavedMap
+from ffframework.mapfile.saved import SavedMap
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +49,6 @@ __all__ = [
     "segment_frames",
     "write_segmentations",
     "relabel",
-    "label_task",
 ]
 
 
@@ -107,7 +105,7 @@ def reset_classes(m: SavedMap, seed: int = 0) -> None:
     given the saved weights, then the semantic parameters are re-drawn like a fresh
     ``nn.Linear``.
     """
-    from ffframework.viz.mapfile import build_modules
+    from ffframework.mapfile.saved import build_modules
 
     fresh, _ = build_modules(m.cfg, int(m.data["feature_dim"]), int(m.data["scene_feature_dim"]))
     fresh.load_state_dict(m.scene.state_dict())
@@ -298,7 +296,7 @@ def write_segmentations(
     """Write label, colour and (for keyframes) overlay PNGs; returns the label PNG paths."""
     from PIL import Image
 
-    from ffframework.viz.palette import colourise_labels
+    from ffframework.viz.palette import blend_overlay, colourise_labels
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -317,10 +315,7 @@ def write_segmentations(
             rgb = Image.fromarray(kf.rgb.numpy()).resize(
                 (seg.shape[1], seg.shape[0]), Image.BILINEAR
             )
-            blend = (0.5 * np.asarray(rgb, np.float32) + 0.5 * colour.astype(np.float32)).astype(
-                np.uint8
-            )
-            blend[seg < 0] = np.asarray(rgb)[seg < 0]
+            blend = blend_overlay(np.asarray(rgb), seg, 0.5)  # no class: the image as it is
             Image.fromarray(blend).save(out / f"overlay_{f:06d}.png")
     return paths
 
@@ -340,98 +335,3 @@ def relabel(
     add_clicks(m, clicks)
     losses = train_semantic_head(m, settings, seed)
     return {"class_names": list(m.class_names), "clicks": list(m.clicks), "losses": losses}
-
-
-def label_task(cfg: Any) -> None:
-    """Hydra task of ``ffusion label`` (primary config ``conf/label.yaml``)."""
-    from omegaconf import OmegaConf
-
-    from ffframework.datasets.clicks import load_clicks
-    from ffframework.slam.persistence import save_map
-    from ffframework.ui.launch import check_ui_choice
-    from ffframework.viz.export import (
-        MeshSettings,
-        PointSettings,
-        _settings,
-        export_map,
-        output_dir,
-    )
-    from ffframework.viz.mapfile import load_saved_map
-
-    ui = check_ui_choice(cfg.get("ui"))
-    for key in ("map",) if ui == "web" else ("map", "clicks"):
-        if OmegaConf.is_missing(cfg, key) or not cfg.get(key):
-            raise SystemExit(
-                f"ffusion label: give {key}=PATH, "
-                "e.g. `ffusion label map=.../map.pt clicks=clicks.json` "
-                "or `ffusion label map=.../map.pt ui=web`"
-            )
-    seed = int(cfg.get("seed", 0))
-    m = load_saved_map(str(cfg.map), device=str(cfg.get("device", "cpu")))
-    settings = _settings(RelabelSettings, cfg.get("train"))
-    out = output_dir(cfg)
-    if ui == "web":
-        clicks_file = None if OmegaConf.is_missing(cfg, "clicks") else cfg.get("clicks")
-        _label_web(cfg, m, settings, out, seed, clicks_file)
-        return
-    clicks = load_clicks(str(cfg.clicks))
-    result = relabel(m, clicks, settings, seed)
-    out.mkdir(parents=True, exist_ok=True)
-    frames = cfg.get("frames")
-    frames = [kf.frame_index for kf in m.keyframes] if frames is None else [int(f) for f in frames]
-    segs = segment_frames(m, frames, int(cfg.get("render_downscale", 2)))
-    write_segmentations(out / "segmentations", segs, m)
-    summary: dict[str, Any] = {
-        "map": str(m.path),
-        "clicks_file": str(cfg.clicks),
-        "class_names": result["class_names"],
-        "clicks": result["clicks"],
-        "settings": asdict(settings),
-        "loss_first": result["losses"][0] if result["losses"] else None,
-        "loss_last": result["losses"][-1] if result["losses"] else None,
-        "frames": {
-            str(f): {name: int((s == i).sum()) for i, name in enumerate(m.class_names)}
-            for f, s in segs.items()
-        },
-    }
-    if cfg.get("save_map", True):
-        summary["saved_map"] = str(save_map(out / "map.pt", m.updated_payload()))
-    if cfg.get("export", True):
-        summary["export"] = export_map(
-            m,
-            out,
-            _settings(MeshSettings, cfg.get("mesh")),
-            _settings(PointSettings, cfg.get("points")),
-            chunk=int(cfg.get("chunk", 65536)),
-            seed=seed,
-        )
-    (out / "label.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"relabelled {len(clicks)} clicks into {len(m.class_names)} classes; wrote {out}")
-
-
-def _label_web(
-    cfg: Any, m: SavedMap, settings: RelabelSettings, out: Path, seed: int, clicks_file: Any
-) -> None:
-    """``ui=web``: train ``clicks_file``'s clicks (if given), then serve the labelling page."""
-    from ffframework.datasets.clicks import load_clicks
-    from ffframework.ui.launch import LabelUI
-    from ffframework.viz.export import MeshSettings, PointSettings, _settings
-
-    modified = False
-    if clicks_file:
-        clicks = load_clicks(str(clicks_file))
-        print(f"ffusion label: training {len(clicks)} clicks from {clicks_file}", flush=True)
-        relabel(m, clicks, settings, seed)
-        modified = True
-    elif settings.replace:
-        reset_classes(m, seed)
-        modified = True
-    LabelUI(
-        cfg,
-        m,
-        out,
-        settings,
-        _settings(MeshSettings, cfg.get("mesh")),
-        _settings(PointSettings, cfg.get("points")),
-        modified=modified,
-    ).serve()

@@ -8,6 +8,13 @@ Two steps, both without gradients and with the renderer in eval mode
    cosine classifier are refreshed from the current map), and call ``head.fit``.
 2. :func:`classify_view` / :func:`segment_view`: render every pixel of a view, chunk by
    chunk, and let the head(s) classify each ray: ``(H, W)`` class ids at full resolution.
+   ``readout="full"`` renders every pixel with the renderer's own samples;
+   ``readout="fast"`` (:func:`ffframework.renderers.readout.readout_view`) reads pixels with
+   measured depth from a few samples in a band around it and interpolates the others
+   from a coarser grid, and the cosine heads (``feature_nn``, ``feature_cosine``) classify
+   in the ``h``-dim latent space: their scores ``<G(x), a> = <x, W^T a> + <b, a>`` are
+   linear in the latent ``x`` (paper Eq. 2: ``G`` is one linear layer), so the ``(N, k)``
+   features are never decoded.
 
 The state is duck-typed to :class:`ffframework.slam.state.SlamState`: ``scene``,
 ``renderer``, ``near``, ``far``, ``class_names`` and ``active_clicks()`` giving
@@ -16,16 +23,26 @@ The state is duck-typed to :class:`ffframework.slam.state.SlamState`: ``scene``,
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import torch
-from torch import Tensor
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
 
 from ffframework import geometry
 from ffframework.interfaces import Intrinsics, RenderOutput, SceneNetwork
+from ffframework.labels.heads import FeatureCosineHead, FeatureNNHead
+from ffframework.renderers.readout import READOUT_MODES, readout_view
 
-__all__ = ["render_clicks", "refit_head", "classify_view", "segment_view", "as_render_output"]
+__all__ = [
+    "render_clicks",
+    "refit_head",
+    "classify_view",
+    "segment_view",
+    "as_render_output",
+    "latent_classifier",
+]
 
 
 def _pix(x: float, size: int) -> int:
@@ -100,6 +117,48 @@ def as_render_output(image: dict[str, Tensor]) -> RenderOutput:
     )
 
 
+def latent_classifier(head: Any, renderer: Any) -> Callable[[Tensor], Tensor] | None:
+    """``head.predict`` folded through the renderer's linear decoder, or None.
+
+    For a 1-NN cosine head (anchors ``a_m``) and a cosine classifier (weights ``w_c``) the
+    class is ``argmax <G(x), v / |v|>`` (``|G(x)|`` is shared by all ``v``), and with
+    ``G(x) = W x + b`` that is ``argmax <x, W^T v> + <b, v>``: the same class from the
+    ``h``-dim latent, up to float rounding (near ties may flip).
+
+    Args:
+        head: A label head.
+        renderer: The renderer (needs an ``nn.Linear`` decoder ``G``).
+
+    Returns:
+        A function ``(N, h)`` latent -> ``(N,)`` int64 class ids, or None when the head or
+        the renderer is of another kind (a subclass that overrides ``predict`` included).
+    """
+    g = getattr(renderer, "G", None)
+    if not isinstance(g, nn.Linear):
+        return None
+    if type(head).predict is FeatureNNHead.predict:
+        vecs, classes = head.anchors, head.anchor_classes.long()
+    elif type(head).predict is FeatureCosineHead.predict:
+        vecs = head.weight
+        classes = torch.arange(vecs.shape[0], dtype=torch.long)
+    else:
+        return None
+    if vecs.shape[0] and vecs.shape[1] != g.out_features:
+        return None
+    dev = g.weight.device
+    v = F.normalize(vecs.float().to(dev), dim=1)  # (M, k)
+    proj = v @ g.weight.float()  # (M, h): W^T v
+    offset = v @ g.bias.float() if g.bias is not None else v.new_zeros(v.shape[0])  # (M,)
+    classes = classes.to(dev)
+
+    def predict(latent: Tensor) -> Tensor:
+        if proj.shape[0] == 0:
+            return torch.full((latent.shape[0],), -1, dtype=torch.long, device=latent.device)
+        return classes[torch.addmm(offset, latent.float(), proj.T).argmax(dim=1)]
+
+    return predict
+
+
 @torch.no_grad()
 def classify_view(
     heads: Mapping[str, Any],
@@ -112,6 +171,10 @@ def classify_view(
     *,
     depth: Tensor | None = None,
     chunk: int = 4096,
+    readout: str = "full",
+    band_samples: int = 4,
+    band: float | None = None,
+    hole_stride: int = 4,
 ) -> dict[str, Tensor]:
     """``(H, W)`` int64 class ids of a view for each of several heads, rendered once.
 
@@ -129,18 +192,79 @@ def classify_view(
         far: Far bound, metres.
         depth: Optional ``(H, W)`` measured depth (0 = unknown) for depth-guided sampling.
         chunk: Rays per renderer call.
+        readout: ``"full"`` (every pixel with the renderer's ``n_coarse + n_fine``
+            samples) or ``"fast"`` (band around the measured depth, coarse grid for
+            pixels without depth, cosine heads in latent space; see the module doc).
+        band_samples: Fast readout: samples per ray in the band around the depth.
+        band: Fast readout: half-width of the band, metres (None: the renderer's
+            ``depth_band``, 0.1 m by default: the band of training's fine samples).
+        hole_stride: Fast readout: pixels without depth are interpolated from a grid
+            this many times coarser.
 
     Returns:
         Name -> ``(H, W)`` class ids on the CPU.
     """
+    if readout not in READOUT_MODES:
+        raise ValueError(f"classify_view: unknown readout {readout!r}; choose from {READOUT_MODES}")
     if chunk < 1:
         raise ValueError(f"classify_view: chunk must be >= 1, got {chunk}")
-    dev = next(iter(scene.parameters()), torch.zeros(0)).device
     h, w = intrinsics.height, intrinsics.width
     if depth is not None and tuple(depth.shape) != (h, w):
         raise ValueError(
             f"classify_view: depth must have shape ({h}, {w}), got {tuple(depth.shape)}"
         )
+    if readout == "full":
+        return _classify_full(heads, scene, renderer, intrinsics, pose, near, far, depth, chunk)
+    feature_heads = [hd for hd in heads.values() if getattr(hd, "uses", "feature") == "feature"]
+    features = bool(feature_heads) and int(getattr(renderer, "feature_dim", 0)) > 0
+    folded = {name: latent_classifier(hd, renderer) for name, hd in heads.items()}
+    # decode G only for a feature head that cannot classify in latent space
+    decode = any(folded[n] is None for n, hd in heads.items() if hd in feature_heads)
+    out = {name: torch.empty(h * w, dtype=torch.long) for name in heads}
+
+    def sink(idx: Tensor, render: RenderOutput) -> None:
+        cpu = idx.cpu()
+        for name, head in heads.items():
+            fold = folded[name]
+            if fold is not None and render.latent is not None:
+                out[name][cpu] = fold(render.latent).cpu()
+            else:
+                out[name][cpu] = head.predict(render).cpu()
+
+    readout_view(
+        renderer,
+        scene,
+        intrinsics,
+        pose,
+        near,
+        far,
+        sink,
+        depth=depth,
+        chunk=chunk,
+        features=features,
+        decode=decode,
+        mode="fast",
+        band_samples=band_samples,
+        band=band,
+        hole_stride=hole_stride,
+    )
+    return {name: ids.reshape(h, w) for name, ids in out.items()}
+
+
+def _classify_full(
+    heads: Mapping[str, Any],
+    scene: SceneNetwork,
+    renderer: Any,
+    intrinsics: Intrinsics,
+    pose: Tensor,
+    near: float,
+    far: float,
+    depth: Tensor | None,
+    chunk: int,
+) -> dict[str, Tensor]:
+    """The full readout: every pixel with the renderer's own samples, features decoded."""
+    dev = next(iter(scene.parameters()), torch.zeros(0)).device
+    h, w = intrinsics.height, intrinsics.width
     pose = pose.to(dev, torch.float32)
     rays = geometry.generate_rays(geometry.pixel_grid(h, w, dev).float(), intrinsics, pose)
     hint = None if depth is None else depth.reshape(-1).to(dev, torch.float32)
@@ -175,8 +299,22 @@ def segment_view(
     *,
     depth: Tensor | None = None,
     chunk: int = 4096,
+    **readout: Any,
 ) -> Tensor:
-    """``(H, W)`` int64 class ids of a view from one (refitted) head; see :func:`classify_view`."""
+    """``(H, W)`` int64 class ids of a view from one (refitted) head; see :func:`classify_view`.
+
+    ``readout`` takes :func:`classify_view`'s ``readout``, ``band_samples``, ``band`` and
+    ``hole_stride``.
+    """
     return classify_view(
-        {"head": head}, scene, renderer, intrinsics, pose, near, far, depth=depth, chunk=chunk
+        {"head": head},
+        scene,
+        renderer,
+        intrinsics,
+        pose,
+        near,
+        far,
+        depth=depth,
+        chunk=chunk,
+        **readout,
     )["head"]

@@ -1,7 +1,7 @@
 """Plugin specs of the built-in label heads (no torch import).
 
 Every head is built with the build-time kwarg ``feature_dim`` (``k`` of the decoded
-features, see :func:`ffframework.plugins.contracts.label_head_kwargs`).
+features, see :func:`ffframework.assembly.label_head_kwargs`).
 """
 
 from __future__ import annotations

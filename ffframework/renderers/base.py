@@ -22,6 +22,10 @@ For ``N`` rays the renderer
 6. decodes features (:meth:`VolumeRenderer.decode`: ``G`` for latent rendering,
    identity for naive rendering).
 
+:meth:`VolumeRenderer.render_band` is the cheap readout of a ray whose depth is
+measured: a few samples in a narrow band around that depth only (see
+:mod:`ffframework.renderers.readout`).
+
 Sample placement is jittered in ``train()`` mode and deterministic in ``eval()`` mode.
 """
 
@@ -42,7 +46,9 @@ from ffframework.interfaces import (
     SceneNetwork,
 )
 from ffframework.renderers.compositing import interval_lengths, render_weights
+from ffframework.renderers.readout import render_frame
 from ffframework.renderers.sampling import depth_band_samples, sample_pdf, stratified_samples
+from ffframework.renderers.specs import RendererConfig
 
 SAMPLING_MODES = ("hierarchical", "stratified", "depth_guided")
 
@@ -65,6 +71,10 @@ def _as_bound(value: float | Tensor, n: int, like: Tensor, name: str) -> Tensor:
     return torch.full((n,), float(value), device=like.device, dtype=like.dtype)
 
 
+#: The renderer settings' defaults, stated once (the options' config dataclass).
+_DEFAULTS = RendererConfig()
+
+
 class VolumeRenderer(Renderer, abc.ABC):
     """Shared implementation of the latent and naive renderers.
 
@@ -83,12 +93,12 @@ class VolumeRenderer(Renderer, abc.ABC):
         self,
         feature_dim: int,
         latent_dim: int,
-        n_coarse: int = 32,
-        n_fine: int = 12,
-        sampling: str = "hierarchical",
-        last_delta: str = "inf",
-        depth_band: float = 0.1,
-        seed: int | None = 0,
+        n_coarse: int = _DEFAULTS.n_coarse,
+        n_fine: int = _DEFAULTS.n_fine,
+        sampling: str = _DEFAULTS.sampling,
+        last_delta: str = _DEFAULTS.last_delta,
+        depth_band: float = _DEFAULTS.depth_band,
+        seed: int | None = _DEFAULTS.seed,
     ) -> None:
         super().__init__()
         name = type(self).__name__
@@ -153,6 +163,7 @@ class VolumeRenderer(Renderer, abc.ABC):
         *,
         features: bool = True,
         generator: torch.Generator | None = None,
+        decode: bool = True,
     ) -> RenderOutput:
         """Render ``rays`` through ``scene``.
 
@@ -164,26 +175,14 @@ class VolumeRenderer(Renderer, abc.ABC):
             depth_hint: Optional ``(N,)`` measured depth (0 = unknown) for depth-guided sampling.
             features: False skips the latent/feature head and decoding (fast tracking).
             generator: Optional RNG for the sample jitter in train mode.
+            decode: False renders the latent but leaves ``feature`` None (no ``G``), for
+                readouts that classify in latent space.
 
         Returns:
             :class:`RenderOutput` with ``weights``/``z_vals`` ``(N, S)`` in depth order.
         """
-        n = len(rays)
-        o, d = rays.origins, rays.directions
-        if n == 0:
-            raise ValueError(f"{type(self).__name__}: no rays to render")
-        if not (torch.isfinite(o).all() and torch.isfinite(d).all()):
-            raise ValueError(f"{type(self).__name__}: ray origins/directions contain NaN or inf")
-        tdtype = d.dtype if d.is_floating_point() else torch.float32
-        near_t = _as_bound(near, n, d.detach().to(tdtype), "near")
-        far_t = _as_bound(far, n, d.detach().to(tdtype), "far")
-        if not bool((far_t > near_t).all()):
-            raise ValueError(f"{type(self).__name__}: far must exceed near for every ray")
-        if depth_hint is not None and tuple(depth_hint.shape) != (n,):
-            raise ValueError(
-                f"{type(self).__name__}: depth_hint must have shape ({n},), "
-                f"got {tuple(depth_hint.shape)}"
-            )
+        near_t, far_t, tdtype = self._check_rays(rays, near, far, depth_hint)
+        d = rays.directions
         rand = self.training
         ray_norm = d.detach().norm(dim=-1).to(tdtype)
 
@@ -221,7 +220,80 @@ class VolumeRenderer(Renderer, abc.ABC):
             parts_t.append(t_f)
             parts_out.append(self._query(scene, t_f, rays, features))
 
-        return self._composite(parts_t, parts_out, far_t, ray_norm, features)
+        return self._composite(parts_t, parts_out, far_t, ray_norm, features, decode)
+
+    def _check_rays(
+        self, rays: Rays, near: float | Tensor, far: float | Tensor, depth_hint: Tensor | None
+    ) -> tuple[Tensor, Tensor, torch.dtype]:
+        """Validate a render call; ``(near (N,), far (N,), dtype of t)``."""
+        n = len(rays)
+        o, d = rays.origins, rays.directions
+        if n == 0:
+            raise ValueError(f"{type(self).__name__}: no rays to render")
+        if not (torch.isfinite(o).all() and torch.isfinite(d).all()):
+            raise ValueError(f"{type(self).__name__}: ray origins/directions contain NaN or inf")
+        tdtype = d.dtype if d.is_floating_point() else torch.float32
+        near_t = _as_bound(near, n, d.detach().to(tdtype), "near")
+        far_t = _as_bound(far, n, d.detach().to(tdtype), "far")
+        if not bool((far_t > near_t).all()):
+            raise ValueError(f"{type(self).__name__}: far must exceed near for every ray")
+        if depth_hint is not None and tuple(depth_hint.shape) != (n,):
+            raise ValueError(
+                f"{type(self).__name__}: depth_hint must have shape ({n},), "
+                f"got {tuple(depth_hint.shape)}"
+            )
+        return near_t, far_t, tdtype
+
+    def render_band(
+        self,
+        scene: SceneNetwork,
+        rays: Rays,
+        near: float | Tensor,
+        far: float | Tensor,
+        depth: Tensor,
+        n_samples: int = 2,
+        band: float | None = None,
+        *,
+        features: bool = True,
+        decode: bool = True,
+    ) -> RenderOutput:
+        """Cheap render of rays whose depth is measured: ``n_samples`` in a band around it.
+
+        The measured depth already says where the surface is, so the coarse pass that
+        searches for it is skipped; the samples are the deterministic stratified ones of
+        ``[depth - band, depth + band]`` (clipped to ``[near, far]``) and the Eq. 1 weights
+        are computed on them alone. A ray whose band is empty (every density zero) takes
+        the plain mean of its samples' outputs, i.e. the field at the measured surface.
+        No gradients are needed (readout), but none are blocked either.
+
+        Args:
+            scene: The scene network.
+            rays: ``N`` world rays (z-normalised directions).
+            near: Near bound, float or ``(N,)``.
+            far: Far bound, float or ``(N,)``.
+            depth: ``(N,)`` measured depth, every entry ``> 0``.
+            n_samples: Samples per ray (>= 1).
+            band: Half-width of the band, metres (None: this renderer's ``depth_band``).
+            features: Render the latent (and decode it unless ``decode`` is False).
+            decode: Decode the latent with :meth:`decode`.
+
+        Returns:
+            :class:`RenderOutput` with ``weights`` / ``z_vals`` ``(N, n_samples)``.
+        """
+        near_t, far_t, tdtype = self._check_rays(rays, near, far, depth)
+        if n_samples < 1:
+            raise ValueError(f"{type(self).__name__}: n_samples must be >= 1, got {n_samples}")
+        half = self.depth_band if band is None else float(band)
+        if not half > 0:
+            raise ValueError(f"{type(self).__name__}: band must be positive, got {band}")
+        hint = depth.to(device=near_t.device, dtype=tdtype)
+        if not bool((hint > 0).all()):
+            raise ValueError(f"{type(self).__name__}: render_band needs depth > 0 on every ray")
+        with torch.no_grad():
+            t = depth_band_samples(hint, near_t, far_t, n_samples, half, randomise=False)
+        out = self._query(scene, t, rays, features)
+        ray_norm = rays.directions.detach().norm(dim=-1).to(tdtype)
+        return self._composite([t], [out], far_t, ray_norm, features, decode, empty_mean=True)
 
     def _composite(
         self,
@@ -230,6 +302,8 @@ class VolumeRenderer(Renderer, abc.ABC):
         far: Tensor,
         ray_norm: Tensor,
         features: bool,
+        decode: bool = True,
+        empty_mean: bool = False,
     ) -> RenderOutput:
         sizes = [t.shape[1] for t in parts_t]
         t_all = torch.cat(parts_t, dim=-1)
@@ -247,6 +321,11 @@ class VolumeRenderer(Renderer, abc.ABC):
         acc = w_sorted.sum(-1)
         # weights back in evaluation order, split per network call
         w_eval = w_sorted if order is None else w_sorted.gather(-1, order.argsort(dim=-1))
+        if empty_mean:
+            # band readout: a ray that saw no density is read at its samples (the measured
+            # surface) instead of blending nothing; depth / acc stay the Eq. 1 values
+            empty = (acc <= 0)[:, None]
+            w_eval = torch.where(empty, torch.full_like(w_eval, 1.0 / w_eval.shape[1]), w_eval)
         w_parts = list(w_eval.split(sizes, dim=-1))
 
         def blend(attr: str) -> Tensor | None:
@@ -260,7 +339,9 @@ class VolumeRenderer(Renderer, abc.ABC):
 
         latent = blend("latent") if features else None
         feature = (
-            self.decode(latent) if (features and latent is not None and self.feature_dim) else None
+            self.decode(latent)
+            if (decode and features and latent is not None and self.feature_dim)
+            else None
         )
         return RenderOutput(
             depth=depth,
@@ -288,12 +369,22 @@ class VolumeRenderer(Renderer, abc.ABC):
     ) -> dict[str, Tensor]:
         """Full-frame render with this renderer (:func:`ffframework.renderers.image.render_image`).
 
+        Args:
+            scene: The scene network.
+            intrinsics: Camera intrinsics of the full-resolution image.
+            pose: ``(4, 4)`` camera-to-world pose.
+            near: Near bound, metres.
+            far: Far bound, metres.
+            chunk: Rays per renderer call.
+            **kwargs: ``size``, ``depth``, ``features`` of
+                :func:`ffframework.renderers.readout.render_frame`.
+
         Returns:
             ``depth``, ``depth_var``, ``acc`` ``(H, W)`` and the feature maps ``(H, W, ...)``.
         """
-        from ffframework.renderers.image import render_image
-
-        return render_image(scene, intrinsics, pose, near, far, chunk, renderer=self, **kwargs)
+        # readout.render_frame, not image.render_image: image imports latent, which imports
+        # this module, and the renderer is known here (no default to build)
+        return render_frame(self, scene, intrinsics, pose, near, far, chunk, **kwargs)
 
     def extra_repr(self) -> str:  # noqa: D102 - nn.Module hook
         return (

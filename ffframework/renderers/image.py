@@ -1,14 +1,18 @@
-"""Full-frame rendering in chunks (evaluation and visualisation)."""
+"""Full-frame rendering in chunks (evaluation and visualisation).
+
+The chunked loop is :func:`ffframework.renderers.readout.render_frame`; this module adds
+the call styles and the default geometry-only renderer.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
-import torch
 from torch import Tensor
 
-from ffframework.geometry import generate_rays, pixel_grid
 from ffframework.interfaces import Intrinsics, Renderer, SceneNetwork
+from ffframework.renderers.latent import LatentRenderer
+from ffframework.renderers.readout import render_frame
 
 
 def render_image(
@@ -67,63 +71,20 @@ def render_image(
         chunk = rest[3] if len(rest) > 3 else 4096
     elif args:
         raise TypeError(f"render_image: unexpected positional arguments {args!r}")
-    if not isinstance(intrinsics, Intrinsics):
-        raise TypeError(
-            f"render_image: intrinsics must be an Intrinsics, got {type(intrinsics).__name__}"
-        )
-    if not isinstance(pose, Tensor) or tuple(pose.shape) != (4, 4):
-        raise ValueError(
-            f"render_image: pose must be a (4, 4) tensor, got {getattr(pose, 'shape', pose)!r}"
-        )
-    if chunk < 1:
-        raise ValueError(f"render_image: chunk must be >= 1, got {chunk}")
     if renderer is None:
-        from ffframework.renderers.latent import LatentRenderer
-
+        device = pose.device if isinstance(pose, Tensor) else None
         renderer = LatentRenderer(
             feature_dim=0, latent_dim=int(getattr(scene, "latent_dim", 0))
-        ).to(pose.device)
-    if size is not None:
-        intrinsics = intrinsics.scaled(int(size[0]), int(size[1]))
-    h, w = intrinsics.height, intrinsics.width
-    if depth is not None and tuple(depth.shape) != (h, w):
-        raise ValueError(
-            f"render_image: depth must have shape ({h}, {w}), got {tuple(depth.shape)}"
-        )
-    pose = pose.to(torch.float32) if not pose.is_floating_point() else pose
-    pixels = pixel_grid(h, w, pose.device).to(pose.dtype)
-    rays = generate_rays(pixels, intrinsics, pose)
-    hint = None if depth is None else depth.reshape(-1).to(pose.device)
-    was_training = renderer.training
-    scene_training = scene.training
-    renderer.eval()
-    scene.eval()
-    pieces: dict[str, list[Tensor]] = {}
-    try:
-        with torch.no_grad():
-            for start in range(0, h * w, chunk):
-                sl = slice(start, min(start + chunk, h * w))
-                out = renderer(
-                    scene,
-                    rays[sl],
-                    near,
-                    far,
-                    None if hint is None else hint[sl],
-                    features=features,
-                )
-                for key in (
-                    "depth",
-                    "depth_var",
-                    "acc",
-                    "latent",
-                    "feature",
-                    "semantics",
-                    "colour",
-                ):
-                    val = getattr(out, key)
-                    if val is not None:
-                        pieces.setdefault(key, []).append(val)
-    finally:
-        renderer.train(was_training)
-        scene.train(scene_training)
-    return {k: torch.cat(v, 0).reshape(h, w, *v[0].shape[1:]) for k, v in pieces.items()}
+        ).to(device)
+    return render_frame(
+        renderer,
+        scene,
+        intrinsics,
+        pose,
+        near,
+        far,
+        chunk,
+        size=size,
+        depth=depth,
+        features=features,
+    )

@@ -9,6 +9,8 @@ independent of ``k``; ``G`` costs ``2 h k`` FLOPs per ray instead of per sample.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import Tensor, nn
 
@@ -21,12 +23,9 @@ class LatentRenderer(VolumeRenderer):
     Args:
         feature_dim: ``k``, decoded feature size (0 = geometry only, no ``G``).
         latent_dim: ``h``, size of the rendered latent.
-        n_coarse: Stratified samples per ray (iMAP: 32).
-        n_fine: Extra samples per ray (iMAP: 12).
-        sampling: ``"hierarchical"``, ``"stratified"`` or ``"depth_guided"``.
-        last_delta: ``"inf"`` or ``"far"`` (see :mod:`ffframework.renderers.compositing`).
-        depth_band: Half-width (metres) of the depth-guided band.
-        seed: Seed of the initialisation of ``G``.
+        **settings: ``n_coarse``, ``n_fine``, ``sampling``, ``last_delta``, ``depth_band``,
+            ``seed``: see :class:`ffframework.renderers.base.VolumeRenderer` (defaults:
+            :class:`ffframework.renderers.specs.RendererConfig`).
 
     Attributes:
         scene_feature_dim: ``h`` when ``k > 0`` (else 0): the scene's feature size.
@@ -37,24 +36,17 @@ class LatentRenderer(VolumeRenderer):
         self,
         feature_dim: int,
         latent_dim: int,
-        n_coarse: int = 32,
-        n_fine: int = 12,
-        sampling: str = "hierarchical",
-        last_delta: str = "inf",
-        depth_band: float = 0.1,
-        seed: int | None = 0,
+        **settings: Any,
     ) -> None:
-        super().__init__(
-            feature_dim, latent_dim, n_coarse, n_fine, sampling, last_delta, depth_band, seed
-        )
+        super().__init__(feature_dim, latent_dim, **settings)
         if self.feature_dim > 0 and self.latent_dim < 1:
             raise ValueError(f"LatentRenderer: feature_dim={feature_dim} needs latent_dim >= 1")
         self.scene_feature_dim = self.latent_dim if self.feature_dim > 0 else 0
         self.G: nn.Linear | None = None
         if self.feature_dim > 0:
             with torch.random.fork_rng(devices=[]):
-                if seed is not None:
-                    torch.manual_seed(int(seed))
+                if self.seed is not None:
+                    torch.manual_seed(int(self.seed))
                 self.G = nn.Linear(self.latent_dim, self.feature_dim)
 
     def decode(self, latent: Tensor) -> Tensor:

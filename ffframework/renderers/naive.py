@@ -7,6 +7,8 @@ per-sample cost and memory grow with ``k`` (Sec. "Latent Feature Rendering").
 
 from __future__ import annotations
 
+from typing import Any
+
 from torch import Tensor
 
 from ffframework.renderers.base import VolumeRenderer
@@ -18,12 +20,9 @@ class NaiveRenderer(VolumeRenderer):
     Args:
         feature_dim: ``k`` (the scene outputs ``k``-dim features; 0 = geometry only).
         latent_dim: Ignored (accepted so both renderers share one build contract).
-        n_coarse: Stratified samples per ray (iMAP: 32).
-        n_fine: Extra samples per ray (iMAP: 12).
-        sampling: ``"hierarchical"``, ``"stratified"`` or ``"depth_guided"``.
-        last_delta: ``"inf"`` or ``"far"``.
-        depth_band: Half-width (metres) of the depth-guided band.
-        seed: Unused (no parameters); kept for a uniform signature.
+        **settings: ``n_coarse``, ``n_fine``, ``sampling``, ``last_delta``, ``depth_band``,
+            ``seed``: see :class:`ffframework.renderers.base.VolumeRenderer` (defaults:
+            :class:`ffframework.renderers.specs.RendererConfig`).
 
     Attributes:
         scene_feature_dim: ``k``.
@@ -33,16 +32,9 @@ class NaiveRenderer(VolumeRenderer):
         self,
         feature_dim: int,
         latent_dim: int = 0,
-        n_coarse: int = 32,
-        n_fine: int = 12,
-        sampling: str = "hierarchical",
-        last_delta: str = "inf",
-        depth_band: float = 0.1,
-        seed: int | None = 0,
+        **settings: Any,
     ) -> None:
-        super().__init__(
-            feature_dim, latent_dim, n_coarse, n_fine, sampling, last_delta, depth_band, seed
-        )
+        super().__init__(feature_dim, latent_dim, **settings)
         self.scene_feature_dim = self.feature_dim
 
     def decode(self, latent: Tensor) -> Tensor:

@@ -6,10 +6,12 @@ from ffframework.plugins.spec import PluginSpec
 
 
 @dataclass
-class LatentRendererConfig:
-    """Config of :class:`ffframework.renderers.latent.LatentRenderer` (the paper's method).
+class RendererConfig:
+    """Settings every built-in renderer takes (:class:`ffframework.renderers.base.Renderer`).
 
-    ``feature_dim`` (k) and ``latent_dim`` (h) are passed at build time (``plugins/contracts.py``).
+    The defaults live here once; each option below only names its ``_target_``. Field
+    order is kept by the subclasses (a redefined field stays in its place), so
+    ``_target_`` leads the composed config.
 
     Attributes:
         n_coarse: Stratified samples per ray (iMAP: 32).
@@ -17,10 +19,10 @@ class LatentRendererConfig:
         sampling: ``hierarchical`` | ``stratified`` | ``depth_guided``.
         last_delta: ``inf`` (open last interval) | ``far``.
         depth_band: Half-width in metres of the depth-guided band.
-        seed: Seed of the initialisation of ``G``.
+        seed: Seed of the renderer's own parameters (if it has any).
     """
 
-    _target_: str = "ffframework.renderers.latent.LatentRenderer"
+    _target_: str = "???"  # OmegaConf's MISSING (not imported: `ffusion list` stays light)
     n_coarse: int = 32
     n_fine: int = 12
     sampling: str = "hierarchical"
@@ -30,25 +32,24 @@ class LatentRendererConfig:
 
 
 @dataclass
-class NaiveRendererConfig:
+class LatentRendererConfig(RendererConfig):
+    """Config of :class:`ffframework.renderers.latent.LatentRenderer` (the paper's method).
+
+    ``feature_dim`` (k) and ``latent_dim`` (h) are passed at build time (``assembly.py``);
+    ``seed`` seeds the initialisation of ``G``. The fields: :class:`RendererConfig`.
+    """
+
+    _target_: str = "ffframework.renderers.latent.LatentRenderer"
+
+
+@dataclass
+class NaiveRendererConfig(RendererConfig):
     """Config of :class:`ffframework.renderers.naive.NaiveRenderer` (per-sample k-dim baseline).
 
-    Attributes:
-        n_coarse: Stratified samples per ray.
-        n_fine: Extra samples per ray.
-        sampling: ``hierarchical`` | ``stratified`` | ``depth_guided``.
-        last_delta: ``inf`` | ``far``.
-        depth_band: Half-width in metres of the depth-guided band.
-        seed: Unused (no parameters).
+    ``seed`` is unused (no parameters). The fields: :class:`RendererConfig`.
     """
 
     _target_: str = "ffframework.renderers.naive.NaiveRenderer"
-    n_coarse: int = 32
-    n_fine: int = 12
-    sampling: str = "hierarchical"
-    last_delta: str = "inf"
-    depth_band: float = 0.1
-    seed: int = 0
 
 
 SPECS: list[PluginSpec] = [

@@ -9,7 +9,7 @@ from ffframework.plugins.spec import PluginSpec
 class ImapMLPConfig:
     """Config of :class:`ffframework.scene.imap_mlp.ImapMLP`.
 
-    ``encoder`` and ``feature_dim`` are passed at build time (``plugins/contracts.py``).
+    ``encoder`` and ``feature_dim`` are passed at build time (``assembly.py``).
 
     Attributes:
         hidden_dim: Hidden width ``h`` (paper: 256).

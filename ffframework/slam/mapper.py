@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -35,69 +34,13 @@ from torch import Tensor
 
 from ffframework import geometry
 from ffframework.slam import active_sampling as active
+from ffframework.slam.mapper_config import MapperConfig  # re-exported: torch-free home
 from ffframework.slam.state import Keyframe, SlamState
 
 __all__ = ["MapperConfig", "Mapper", "LossHook"]
 
 #: ``hook(mapper, window) -> {name: scalar loss}``: extra loss terms (e.g. label heads).
 LossHook = Callable[["Mapper", list[Keyframe]], dict[str, Tensor]]
-
-
-@dataclass
-class MapperConfig:
-    """Mapping settings (the ``mapper:`` block of ``conf/run.yaml``).
-
-    Attributes:
-        iterations: Steps per mapping round (per frame in lockstep mode).
-        bootstrap_iterations: Steps on the first frame alone before tracking starts.
-        rays_per_frame: Depth rays drawn per window frame (full resolution, active sampling).
-        feature_rays_per_frame: Feature-map cells supervised per window frame.
-        window: Frames per step: the current frame plus ``window - 1`` keyframes.
-        lr: Adam learning rate of the network and renderer parameters.
-        pose_lr: Adam learning rate of the keyframe pose increments (0 freezes them).
-        depth_weight: Weight of the geometric loss.
-        feature_weight: Weight of the feature loss.
-        semantic_weight: Weight of the semantic cross-entropy at clicks.
-        colour_weight: Weight of the photometric loss (only when the scene renders colour).
-        grid: ``[Gy, Gx]`` regions of image active sampling.
-        uniform_fraction: Share of samples drawn uniformly regardless of region losses.
-        backup_every: Steps between copies of the parameters used to undo a corrupting step.
-    """
-
-    iterations: int = 10
-    bootstrap_iterations: int = 100
-    rays_per_frame: int = 200
-    feature_rays_per_frame: int = 100
-    window: int = 5
-    lr: float = 5e-3
-    pose_lr: float = 1e-3
-    depth_weight: float = 1.0
-    feature_weight: float = 1.0
-    semantic_weight: float = 1.0
-    colour_weight: float = 1.0
-    grid: list[int] = field(default_factory=lambda: [8, 8])
-    uniform_fraction: float = 0.2
-    backup_every: int = 10
-
-    def __post_init__(self) -> None:
-        for name in (
-            "iterations",
-            "bootstrap_iterations",
-            "rays_per_frame",
-            "feature_rays_per_frame",
-        ):
-            if getattr(self, name) < 0:
-                raise ValueError(f"mapper.{name} must be >= 0, got {getattr(self, name)}")
-        if self.window < 1:
-            raise ValueError(f"mapper.window must be >= 1, got {self.window}")
-        if self.rays_per_frame < 1:
-            raise ValueError(f"mapper.rays_per_frame must be >= 1, got {self.rays_per_frame}")
-        if not self.lr > 0 or self.pose_lr < 0:
-            raise ValueError(
-                f"mapper: need lr > 0 and pose_lr >= 0, got lr={self.lr}, pose_lr={self.pose_lr}"
-            )
-        if len(self.grid) != 2 or min(self.grid) < 1:
-            raise ValueError(f"mapper.grid must be two positive ints, got {self.grid}")
 
 
 class Mapper:

@@ -131,7 +131,7 @@ def read_tum(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _write_atomic(path: Path, text: str) -> Path:
-    from ffframework.atomic_files import write_text
+    from ffframework.io.atomic import write_text
 
     return write_text(path, text)
 

@@ -93,7 +93,7 @@ def redact_saved_config(secret: str, out_dir: str | Path | None = None) -> list[
         The files rewritten.
     """
     if out_dir is None:
-        from ffframework.viz.rerun_viz import hydra_output_dir
+        from ffframework.io.job import hydra_output_dir
 
         out_dir = hydra_output_dir()
     if out_dir is None or len(secret) < 4:
@@ -246,7 +246,7 @@ class LabelUI:
 
     Args:
         cfg: The label config (``web`` block, ``seed``, ``chunk``).
-        saved_map: The map (:class:`ffframework.viz.mapfile.SavedMap`), with the clicks
+        saved_map: The map (:class:`ffframework.mapfile.saved.SavedMap`), with the clicks
             of ``clicks=FILE`` already trained in when given.
         out_dir: Output directory: "Save map" writes ``map.pt``, "Export mesh" the
             labelled ``mesh.ply`` / ``points.ply`` / ``classes.json`` there.

@@ -34,9 +34,16 @@ from ffframework.labels.offline import (
     add_clicks,
     train_semantic_head,
 )
+from ffframework.mapfile.saved import MapKeyframe, SavedMap
 from ffframework.ui.session import LiveSession, SessionError, SessionState, validate_click
-from ffframework.ui.system_session import _png, _uint8, blend_overlay, render_overlay_labels
-from ffframework.viz.mapfile import MapKeyframe, SavedMap
+from ffframework.ui.system_session import (
+    OVERLAY_ALPHA,
+    OVERLAY_UNLABELLED,
+    _png,
+    _uint8,
+    render_overlay_labels,
+)
+from ffframework.viz.palette import blend_overlay
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +71,7 @@ class MapSession(LiveSession):
     """The web UI's view of a saved map, relabelled click by click.
 
     Args:
-        saved_map: The map (from :func:`ffframework.viz.mapfile.load_saved_map`); its
+        saved_map: The map (from :func:`ffframework.mapfile.saved.load_saved_map`); its
             networks are never changed in place (training works on copies).
         settings: Training of the semantic head per click (``train`` of
             ``conf/label.yaml``; ``replace`` is not used here).
@@ -332,7 +339,9 @@ class MapSession(LiveSession):
         if which == "rgb":
             return _png(image)
         _, labels = self._overlay(kf)
-        return _png(image if labels is None else blend_overlay(image, labels))
+        if labels is None:
+            return _png(image)
+        return _png(blend_overlay(image, labels, OVERLAY_ALPHA, unlabelled=OVERLAY_UNLABELLED))
 
     def segmentation_counts(self, keyframe: int | None = None) -> dict[str, int]:
         """Pixels per class in the overlay segmentation of a keyframe (published state)."""
@@ -402,7 +411,7 @@ class MapSession(LiveSession):
 
     def save_map(self) -> str:
         """Save the relabelled map atomically to :attr:`map_path` (after training finishes)."""
-        from ffframework.slam.persistence import save_map
+        from ffframework.mapfile.format import save_map
 
         pub = self._idle_published("save")
         path = save_map(self.map_path, self._as_map(pub).updated_payload())

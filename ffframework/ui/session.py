@@ -9,9 +9,10 @@ which implementations route to the same API as scripted clicks.
 from __future__ import annotations
 
 import abc
-import math
 from dataclasses import dataclass, field
 from typing import Any
+
+from ffframework.datasets.clicks import check_pixel, class_name_problem
 
 
 class SessionError(ValueError):
@@ -134,16 +135,14 @@ def validate_click(session: LiveSession, keyframe: int, u: float, v: float, cls:
             characters (400), unknown keyframe (404), non-finite coordinates or pixel
             outside the image (400).
     """
-    from ffframework.datasets.clicks import class_name_problem
-
     problem = class_name_problem(cls)
     if problem is not None:
         raise SessionError(problem)
     name = cls.strip()
-    if not (math.isfinite(u) and math.isfinite(v)):
+    if check_pixel(u, v) is not None:  # before the size: a bad pixel is a 400, not a 404
         raise SessionError(f"pixel coordinates must be finite numbers, got ({u}, {v})")
     width, height = session.image_size(keyframe)
-    if not (0 <= u < width and 0 <= v < height):
+    if check_pixel(u, v, (height, width)) is not None:
         raise SessionError(
             f"pixel ({u:g}, {v:g}) is outside keyframe {keyframe}'s {width}x{height} image"
         )

@@ -23,9 +23,16 @@ import torch
 from PIL import Image
 
 from ffframework.interfaces import Frame, Intrinsics
+from ffframework.mapfile.system import save_system
 from ffframework.ui.session import LiveSession, SessionError, SessionState
+from ffframework.viz.palette import blend_overlay
 
-__all__ = ["SystemSession", "blend_overlay", "render_overlay_labels"]
+__all__ = ["OVERLAY_ALPHA", "OVERLAY_UNLABELLED", "SystemSession", "render_overlay_labels"]
+
+#: Opacity of the class colours in the page's overlays.
+OVERLAY_ALPHA = 0.55
+#: Brightness kept by overlay pixels without a class (they are dimmed).
+OVERLAY_UNLABELLED = 0.6
 
 
 def _png(rgb: np.ndarray) -> bytes:
@@ -39,26 +46,6 @@ def _uint8(rgb: torch.Tensor) -> np.ndarray:
     if x.dtype != torch.uint8:
         x = (x.float().clamp(0, 1) * 255 + 0.5).to(torch.uint8)
     return x.numpy()
-
-
-def blend_overlay(rgb: np.ndarray, labels: np.ndarray, alpha: float = 0.55) -> np.ndarray:
-    """Blend class colours over an ``(H, W, 3)`` uint8 image (``labels``: ids, ``-1`` = none).
-
-    ``labels`` may be smaller than the image; it is upsampled (nearest).
-    """
-    from ffframework.viz.palette import palette
-
-    h, w = rgb.shape[:2]
-    if labels.shape != (h, w):
-        rows = (np.arange(h) * labels.shape[0] // h).clip(0, labels.shape[0] - 1)
-        cols = (np.arange(w) * labels.shape[1] // w).clip(0, labels.shape[1] - 1)
-        labels = labels[rows][:, cols]
-    out = rgb.astype(np.float32) * 0.6  # unlabelled pixels are dimmed
-    valid = labels >= 0
-    if valid.any():
-        lut = palette(int(labels.max()) + 1).astype(np.float32)  # row c + 1 is class c
-        out[valid] = rgb[valid].astype(np.float32) * (1 - alpha) + lut[labels[valid] + 1] * alpha
-    return out.clip(0, 255).astype(np.uint8)
 
 
 @torch.no_grad()
@@ -237,7 +224,9 @@ class SystemSession(LiveSession):
         if which == "rgb":
             return _png(image)
         labels = self._overlay_labels(keyframe, depth, pose, intr)
-        return _png(image if labels is None else blend_overlay(image, labels))
+        if labels is None:
+            return _png(image)
+        return _png(blend_overlay(image, labels, OVERLAY_ALPHA, unlabelled=OVERLAY_UNLABELLED))
 
     def _overlay_labels(
         self, key: Any, depth: torch.Tensor, pose: torch.Tensor, intr: Any
@@ -362,14 +351,14 @@ class SystemSession(LiveSession):
 
     def save_map(self) -> str:
         """Save the map atomically to :attr:`map_path`."""
-        return str(self.system.save_map(self.map_path))
+        return str(save_system(self.system, self.map_path))
 
     def export_mesh(self) -> str:
         """Save the map, then export the labelled mesh and point cloud into :attr:`export_dir`."""
+        from ffframework.mapfile.saved import load_saved_map
         from ffframework.viz.export import export_map
-        from ffframework.viz.mapfile import load_saved_map
 
-        map_path = self.system.save_map(self.map_path)
+        map_path = save_system(self.system, self.map_path)
         summary = export_map(load_saved_map(map_path, "cpu"), self.export_dir)
         mesh = summary.get("mesh") or summary.get("points") or {}
         return str(mesh.get("path", self.export_dir))

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ffframework.viz.mapfile import SavedMap, load_saved_map
+from ffframework.mapfile.saved import SavedMap
 from ffframework.viz.mesh import (
     COLOUR_MODES,
     LabelledGeometry,
@@ -115,15 +115,6 @@ class PointSettings:
     min_acc: float = 0.5
     max_points: int = 200000
     colour: str = "auto"
-
-
-def _settings(cls: type, node: Any) -> Any:
-    from omegaconf import OmegaConf
-
-    base = OmegaConf.structured(cls)
-    if node is not None:
-        base = OmegaConf.merge(base, node)
-    return cls(**OmegaConf.to_container(base, resolve=True))
 
 
 def map_bounds(m: SavedMap, settings: MeshSettings) -> np.ndarray:
@@ -463,36 +454,3 @@ def export_map(
         json.dumps(summary, indent=2, ensure_ascii=False) + "\n", encoding="utf-8"
     )
     return summary
-
-
-def output_dir(cfg: Any) -> Path:
-    """``cfg.out`` when set, else Hydra's runtime output directory (else ``./export``)."""
-    if cfg.get("out"):
-        return Path(str(cfg.out)).expanduser()
-    from ffframework.viz.rerun_viz import hydra_output_dir
-
-    return hydra_output_dir() or Path("export")
-
-
-def export_task(cfg: Any) -> None:
-    """Hydra task of ``ffusion export`` (primary config ``conf/export.yaml``)."""
-    from omegaconf import OmegaConf
-
-    if OmegaConf.is_missing(cfg, "map") or not cfg.get("map"):
-        raise SystemExit(
-            "ffusion export: give the saved map, e.g. `ffusion export map=outputs/run/.../map.pt`"
-        )
-    torch.manual_seed(int(cfg.get("seed", 0)))
-    m = load_saved_map(str(cfg.map), device=str(cfg.get("device", "cpu")))
-    summary = export_map(
-        m,
-        output_dir(cfg),
-        _settings(MeshSettings, cfg.get("mesh")),
-        _settings(PointSettings, cfg.get("points")),
-        fmt=str(cfg.get("format", "ply")),
-        chunk=int(cfg.get("chunk", 65536)),
-        seed=int(cfg.get("seed", 0)),
-    )
-    for key in ("mesh", "points"):
-        if key in summary:
-            print(f"wrote {summary[key]['path']}")

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ffframework.interfaces import FieldOutput, Intrinsics, SceneNetwork
+from ffframework.interfaces import FieldOutput, Intrinsics, SceneNetwork, check_shape
 from ffframework.viz.palette import colourise_labels
 from ffframework.viz.pca import PCABasis, apply_pca, fit_pca
 
@@ -81,8 +81,7 @@ def query_field(
         ``semantics (P, C)``, ``colour (P, 3)``; absent outputs None).
     """
     pts = torch.as_tensor(np.asarray(points) if not isinstance(points, Tensor) else points)
-    if pts.ndim != 2 or pts.shape[-1] != 3:
-        raise ValueError(f"query_field: points must be (P, 3), got {tuple(pts.shape)}")
+    check_shape(pts, ("P", 3), "query_field: points")
     device = scene_device(scene)
     was_training = scene.training
     scene.eval()

@@ -3,12 +3,15 @@
 Class ids follow the label head: ``0..C-1`` for defined classes, ``-1`` for
 "no class". Rerun class ids are unsigned, so the viewer (and every image this
 module colours) uses ``rerun id = class id + 1`` with ``0`` meaning "no class".
+:func:`blend_overlay` lays these colours over an image (the web UI's overlays, the
+evaluation panels and the offline ``overlay_*.png`` files).
 """
 
 from __future__ import annotations
 
 import colorsys
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -88,3 +91,54 @@ def annotation_infos(class_names: Sequence[str]) -> list[tuple[int, str, tuple[i
     infos = [(0, "unlabelled", UNLABELLED_RGB)]
     infos += [(c + 1, str(name), class_colour(c)) for c, name in enumerate(class_names)]
     return infos
+
+
+def blend_overlay(
+    rgb: np.ndarray,
+    labels: np.ndarray,
+    alpha: float,
+    *,
+    num_classes: int | None = None,
+    unlabelled: float = 1.0,
+    rounding: Literal["floor", "nearest"] = "floor",
+    dtype: type[np.floating] = np.float32,
+) -> np.ndarray:
+    """Blend class colours over an image.
+
+    A labelled pixel becomes ``(1 - alpha) * rgb + alpha * class colour``; a pixel
+    without a class keeps ``unlabelled * rgb`` (``1.0``: unchanged, below: dimmed).
+    The arithmetic is done in ``dtype`` and labelled pixels are rounded as
+    ``rounding`` says (pixels without a class are always floored), so each caller
+    keeps the exact pixels it has always written.
+
+    Args:
+        rgb: ``(H, W, 3)`` uint8 image.
+        labels: ``(h, w)`` integer class ids, negative for no class; upsampled
+            (nearest) to ``(H, W)`` when smaller than the image.
+        alpha: Opacity of the class colours, in ``[0, 1]``.
+        num_classes: When given, ids ``>= num_classes`` (ignored / abstained) count as
+            no class too.
+        unlabelled: Brightness kept by pixels without a class.
+        rounding: ``"floor"`` (truncate to uint8) or ``"nearest"`` for labelled pixels.
+        dtype: Float type of the arithmetic.
+
+    Returns:
+        ``(H, W, 3)`` uint8 image.
+    """
+    rgb = np.asarray(rgb)
+    labels = np.asarray(labels).astype(np.int64)
+    h, w = rgb.shape[:2]
+    if labels.shape != (h, w):
+        rows = (np.arange(h) * labels.shape[0] // h).clip(0, labels.shape[0] - 1)
+        cols = (np.arange(w) * labels.shape[1] // w).clip(0, labels.shape[1] - 1)
+        labels = labels[rows][:, cols]
+    base = rgb.astype(dtype)
+    out = base * unlabelled
+    valid = labels >= 0
+    if num_classes is not None:
+        valid &= labels < num_classes
+    if valid.any():
+        lut = palette(int(labels[valid].max()) + 1).astype(dtype)  # row c + 1 is class c
+        mixed = base[valid] * (1 - alpha) + lut[labels[valid] + 1] * alpha
+        out[valid] = mixed.round() if rounding == "nearest" else mixed
+    return out.clip(0, 255).astype(np.uint8)

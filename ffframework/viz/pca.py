@@ -13,6 +13,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ffframework.interfaces import check_shape
+
 
 @dataclass(frozen=True)
 class PCABasis:
@@ -130,13 +132,10 @@ def pca_image(
         ``(H, W, 3)`` uint8 image and the basis used.
     """
     f = torch.as_tensor(feature).detach().to("cpu", torch.float32)
-    if f.ndim != 3:
-        raise ValueError(f"pca_image: feature must be (H, W, k), got {tuple(f.shape)}")
+    check_shape(f, ("H", "W", "k"), "pca_image: feature")
     m = None if mask is None else torch.as_tensor(mask, dtype=torch.bool).cpu()
-    if m is not None and tuple(m.shape) != tuple(f.shape[:2]):
-        raise ValueError(
-            f"pca_image: mask {tuple(m.shape)} does not match feature {tuple(f.shape[:2])}"
-        )
+    if m is not None:
+        check_shape(m, tuple(f.shape[:2]), "pca_image: mask")
     if basis is None or basis.feature_dim != f.shape[-1]:
         basis = fit_pca(f[m] if m is not None and bool(m.any()) else f, seed=seed)
     rgb = apply_pca(f, basis)

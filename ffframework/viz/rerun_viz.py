@@ -32,6 +32,7 @@ every ``map_every_n_frames`` frames (and once more on :meth:`close`), and by def
 made in a worker thread on a snapshot of the map (``background``) so the loop
 never waits for them.
 The items the loop passes are described in :mod:`ffframework.viz.items`.
+A saved recording is read back with :mod:`ffframework.viz.rrd_reader`.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ import torch
 from torch import Tensor
 
 from ffframework.interfaces import Intrinsics, Visualizer
+from ffframework.io.job import hydra_job_label, hydra_output_dir
 from ffframework.viz.items import normalise_items
 from ffframework.viz.palette import annotation_infos
 from ffframework.viz.pca import PCABasis, pca_image
@@ -124,31 +126,6 @@ def _field(obj: Any, name: str) -> Any:
 
 def _downscale(img: np.ndarray, factor: int) -> np.ndarray:
     return img if factor <= 1 else img[factor // 2 :: factor, factor // 2 :: factor]
-
-
-def hydra_output_dir() -> Path | None:
-    """Hydra's runtime output directory when a Hydra job is running, else None."""
-    try:
-        from hydra.core.hydra_config import HydraConfig
-
-        if HydraConfig.initialized():
-            return Path(HydraConfig.get().runtime.output_dir)
-    except ImportError:  # pragma: no cover - hydra is a dependency
-        pass
-    return None
-
-
-def _hydra_job_label() -> str | None:
-    try:
-        from hydra.core.hydra_config import HydraConfig
-
-        if HydraConfig.initialized():
-            job = HydraConfig.get().job
-            num = job.get("num", None)
-            return f"{job.name}" + (f" #{num}" if num is not None else "")
-    except (ImportError, ValueError):  # pragma: no cover
-        pass
-    return None
 
 
 # --------------------------------------------------------------------------- visualiser
@@ -326,7 +303,7 @@ class RerunVisualizer(Visualizer):
                 self.web_port,
                 self.server_uri,
             )
-        name = self.recording_name or _hydra_job_label()
+        name = self.recording_name or hydra_job_label()
         if name:
             rec.send_recording_name(name)
         if self.world_up:
@@ -855,111 +832,3 @@ def _backproject_click(
         return None
     pc = np.array([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z])
     return pose[:3, :3] @ pc + pose[:3, 3]
-
-
-def recording_summary(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read an ``.rrd`` with rerun's own reader (``rerun.chunk.RrdReader``).
-
-    Returns:
-        ``{"recording_ids": [...], "application_ids": [...], "entities": {path: sorted
-        frame indices logged on the ``frame`` timeline ([] for static-only entities)}}``.
-    """
-    from rerun.chunk import RrdReader
-
-    reader = RrdReader(str(path))
-    stores = reader.recordings()
-    entities: dict[str, set[int]] = {}
-    for chunk in reader.stream():
-        ent = chunk.entity_path.lstrip("/")
-        if ent.startswith("__"):
-            continue
-        frames = entities.setdefault(ent, set())
-        if TIMELINE in chunk.timeline_names:
-            col = chunk.to_record_batch().column(TIMELINE)
-            frames.update(int(x) for x in col.to_pylist() if x is not None)
-    return {
-        "recording_ids": [s.recording_id for s in stores],
-        "application_ids": [s.application_id for s in stores],
-        "entities": {k: sorted(v) for k, v in sorted(entities.items())},
-    }
-
-
-_CHANNEL_DTYPES = {
-    6: np.uint8,
-    7: np.int8,
-    8: np.uint16,
-    9: np.int16,
-    10: np.uint32,
-    11: np.int32,
-    12: np.uint64,
-    13: np.int64,
-    33: np.float16,
-    34: np.float32,
-    35: np.float64,
-}
-_CHANNELS = {None: 1, 1: 1, 2: 3, 3: 4, 4: 3, 5: 4}
-
-
-def read_images(path: str | os.PathLike[str], entity: str) -> dict[int, np.ndarray]:
-    """Decode the raw images logged at ``entity`` of an ``.rrd`` (Image, Depth/SegmentationImage).
-
-    Uses rerun's own reader; JPEG-compressed images are skipped.
-
-    Returns:
-        ``{frame: (H, W) or (H, W, C) array}`` in the dtype that was logged.
-    """
-    from rerun.chunk import RrdReader
-
-    want = "/" + entity.lstrip("/")
-    out: dict[int, np.ndarray] = {}
-    for chunk in RrdReader(str(path)).stream():
-        if chunk.entity_path != want or TIMELINE not in chunk.timeline_names:
-            continue
-        rb = chunk.to_record_batch()
-        buf_col = next((n for n in rb.schema.names if n.endswith(":buffer")), None)
-        fmt_col = next((n for n in rb.schema.names if n.endswith(":format")), None)
-        if buf_col is None or fmt_col is None:
-            continue
-        frames = rb.column(TIMELINE).to_pylist()
-        for f, buf, fmt in zip(
-            frames, rb.column(buf_col).to_pylist(), rb.column(fmt_col).to_pylist(), strict=True
-        ):
-            if f is None or not buf or not fmt:
-                continue
-            info = fmt[0]
-            dtype = _CHANNEL_DTYPES[int(info["channel_datatype"] or 6)]
-            c = _CHANNELS[info.get("color_model")]
-            arr = np.frombuffer(bytes(buf[0]), dtype=np.uint8).view(dtype)
-            shape = (info["height"], info["width"]) + ((c,) if c > 1 else ())
-            out[int(f)] = arr.reshape(shape)
-    return out
-
-
-def read_class_names(path: str | os.PathLike[str], frame: int | None = None) -> list[str]:
-    """Class names of the annotation context at ``world`` in an ``.rrd`` (latest at ``frame``).
-
-    Returns:
-        Names in class-id order (the context's ``unlabelled`` entry, rerun id 0, left out).
-    """
-    from rerun.chunk import RrdReader
-
-    best: tuple[int, list[str]] | None = None
-    for chunk in RrdReader(str(path)).stream():
-        if chunk.entity_path != "/" + ENTITIES["world"] or TIMELINE not in chunk.timeline_names:
-            continue
-        rb = chunk.to_record_batch()
-        col = next((n for n in rb.schema.names if n.startswith("AnnotationContext")), None)
-        if col is None:
-            continue
-        for f, ctx in zip(rb.column(TIMELINE).to_pylist(), rb.column(col).to_pylist(), strict=True):
-            if f is None or ctx is None or (frame is not None and f > frame):
-                continue
-            if best is None or f >= best[0]:
-                entries = sorted(
-                    ctx[0] if ctx and isinstance(ctx[0], list) else ctx, key=lambda e: e["class_id"]
-                )
-                names = [
-                    e["class_description"]["info"]["label"] for e in entries if e["class_id"] > 0
-                ]
-                best = (int(f), names)
-    return [] if best is None else best[1]

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from ffframework.interfaces import Intrinsics
-from ffframework.viz.mapfile import SavedMap, load_saved_map
+from ffframework.mapfile.saved import SavedMap, load_saved_map
 from ffframework.viz.mesh import LabelledGeometry
 from ffframework.viz.palette import colourise_labels
 from ffframework.viz.pca import pca_image
@@ -90,14 +90,15 @@ def recording_panels(
 ) -> tuple[list[np.ndarray], list[str], int]:
     """The 2D views of an ``.rrd`` at one frame, as the viewer shows them.
 
-    Reads the recording with rerun's reader (:func:`ffframework.viz.rerun_viz.read_images`):
+    Reads the recording with rerun's reader (:func:`ffframework.viz.rrd_reader.read_images`):
     input colour and depth, rendered depth, feature PCA and segmentation at ``frame``
     (default: the last frame with a segmentation, else with a render).
 
     Returns:
         Images, captions and the frame used.
     """
-    from ffframework.viz.rerun_viz import ENTITIES, read_images
+    from ffframework.viz.rerun_viz import ENTITIES
+    from ffframework.viz.rrd_reader import read_images
 
     views = {
         key: read_images(path, ENTITIES[key])
@@ -354,7 +355,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     Image.fromarray(compose(images, captions, same_size=False)).save(path)
     print(f"wrote {path}")
     if args.recording:
-        from ffframework.viz.rerun_viz import read_class_names
+        from ffframework.viz.rrd_reader import read_class_names
 
         names = read_class_names(args.recording, args.frame)
         images, captions, f = recording_panels(args.recording, args.frame, names)

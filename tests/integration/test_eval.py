@@ -2,7 +2,7 @@
 
 One lockstep run of the specialization protocol on a tiny synthetic orbit scene
 (2 instances each of mug, book and ball on a table, one click per class on frame 0,
-then a mug-handle click half-way through) gives every check the issue asks for:
+then a mug-handle click half-way through) is enough for every claim of the protocol:
 the fused system beats ``feature_knn_2d`` on mIoU, the clicks label the instances
 that were never clicked, the part click splits ``mug`` and the earlier classes
 survive the new class. The other tests use the 2D baseline only (no SLAM run), so
@@ -17,8 +17,8 @@ import warnings
 import pytest
 from spread import run_overrides
 
+from ffframework.cli.eval import summarize_main
 from ffframework.cli.main import main as ffusion
-from ffframework.eval.summarize import main as summarize_main
 
 pytestmark = pytest.mark.slow
 
@@ -281,40 +281,33 @@ def test_labelfusion_shelf_is_scored_from_its_label_images(shared_data, tmp_path
 
 
 def test_score_run_scores_a_finished_run_for_its_metrics(tmp_path):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from ffframework.cli.hydra_app import CONF_DIR
+    from ffframework.config.compose import compose_config
     from ffframework.eval.protocols import score_run
     from ffframework.plugins import registry
-    from ffframework.slam.app import build_system
     from ffframework.slam.loop import run_lockstep
+    from ffframework.slam.system import build_system
 
-    registry.register_configstore()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(
-            "run",
-            overrides=[
-                "dataset=synthetic",
-                "dataset.generator.width=160",
-                "dataset.generator.height=120",
-                "dataset.generator.frames=6",
-                "dataset.generator.orbit_degrees=10",
-                "dataset.generator.supersample=1",
-                "frontend=random_projection",
-                "frontend.k=16",
-                "encoder=fourier",
-                "scene.hidden_dim=32",
-                "renderer.n_coarse=8",
-                "renderer.n_fine=4",
-                "tracker.iterations=3",
-                "mapper.bootstrap_iterations=20",
-                "mapper.iterations=2",
-                "threads=1",
-            ],
-        )
-    GlobalHydra.instance().clear()
+    cfg = compose_config(
+        "run",
+        [
+            "dataset=synthetic",
+            "dataset.generator.width=160",
+            "dataset.generator.height=120",
+            "dataset.generator.frames=6",
+            "dataset.generator.orbit_degrees=10",
+            "dataset.generator.supersample=1",
+            "frontend=random_projection",
+            "frontend.k=16",
+            "encoder=fourier",
+            "scene.hidden_dim=32",
+            "renderer.n_coarse=8",
+            "renderer.n_fine=4",
+            "tracker.iterations=3",
+            "mapper.bootstrap_iterations=20",
+            "mapper.iterations=2",
+            "threads=1",
+        ],
+    )
     dataset = registry.build("dataset", cfg.dataset)
     system = build_system(cfg)
     for c in dataset.clicks():

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 from floats import assert_labels_agree
+from run_helpers import TINY_MAP
 
 from ffframework.cli.main import main
 
@@ -44,14 +45,7 @@ def run_dir(tmp_path_factory):
                 "run",
                 "dataset=synthetic",
                 f"dataset.path={scene}",
-                "frontend=random_projection",
-                "frontend.k=8",
-                "frontend.stride=4",
-                "encoder=fourier",
-                "encoder.num_freqs=4",
-                "scene.hidden_dim=32",
-                "keyframe=every_n",
-                "keyframe.n=2",
+                *TINY_MAP,
                 "tracker.iterations=3",
                 "tracker.n_pixels=64",
                 "mapper.bootstrap_iterations=30",
@@ -78,7 +72,8 @@ def run_dir(tmp_path_factory):
 
 
 def test_run_records_the_entity_tree_on_the_frame_timeline(run_dir):
-    from ffframework.viz.rerun_viz import ENTITIES, recording_summary
+    from ffframework.viz.rerun_viz import ENTITIES
+    from ffframework.viz.rrd_reader import recording_summary
 
     summary = recording_summary(run_dir / "run" / "recording.rrd")
     ents = summary["entities"]
@@ -101,7 +96,7 @@ def test_run_records_the_entity_tree_on_the_frame_timeline(run_dir):
 def test_export_labels_match_the_semantic_head(run_dir, tmp_path):
     import open3d as o3d
 
-    from ffframework.viz.mapfile import load_saved_map
+    from ffframework.mapfile.saved import load_saved_map
     from ffframework.viz.mesh import query_field
 
     out = tmp_path / "export"
@@ -130,7 +125,7 @@ def test_export_labels_match_the_semantic_head(run_dir, tmp_path):
 
 def test_label_adds_a_class_where_the_click_says(run_dir, tmp_path):
     from ffframework.datasets.clicks import Click, save_clicks
-    from ffframework.viz.mapfile import load_saved_map
+    from ffframework.mapfile.saved import load_saved_map
 
     before = load_saved_map(run_dir / "run" / "map.pt")
     clicks = tmp_path / "new.json"

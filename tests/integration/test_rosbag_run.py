@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from run_helpers import QUIET_RUN, ffusion, one_thread_env
 
 pytestmark = [pytest.mark.slow, pytest.mark.shared_data]
 
@@ -28,9 +27,7 @@ SMALL = [
     "mapper.rays_per_frame=100",
     "mapper.feature_rays_per_frame=32",
     "mapper.window=3",
-    "threads=1",
-    "progress=false",
-    "viz=none",
+    *QUIET_RUN,
     "clicks=null",
     "save_map=false",
     f"max_frames={FRAMES}",
@@ -38,14 +35,7 @@ SMALL = [
 
 
 def _run(args, cwd):
-    r = subprocess.run(
-        [sys.executable, "-m", "ffframework.cli.main", "run", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**__import__("os").environ, "OMP_NUM_THREADS": "1"},
-    )
+    r = ffusion("run", *args, cwd=cwd, timeout=600, env=one_thread_env())
     assert r.returncode == 0, r.stderr[-3000:]
     return r
 
@@ -72,18 +62,10 @@ def test_rosbag_run_matches_the_folder_ate(shared_data, tmp_path):
         tmp_path / "office.bag", frames, dio.read_matrix(folder / "camera-intrinsics.txt", (3, 3))
     )
     topics = [f"dataset.{k}={v}" for k, v in TOPICS.items()]
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
+    from ffframework.cli.run import run_task
+    from ffframework.config.compose import compose_config
 
-    from ffframework.cli.hydra_app import CONF_DIR
-    from ffframework.plugins import registry
-    from ffframework.slam.app import run_task
-
-    registry.register_configstore()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("run", overrides=["dataset=threedmatch", f"dataset.path={folder}", *SMALL])
-    GlobalHydra.instance().clear()
+    cfg = compose_config("run", ["dataset=threedmatch", f"dataset.path={folder}", *SMALL])
     run_task(cfg, out_dir=tmp_path / "a")  # the folder in-process, the bag through the CLI
     r = _run(
         ["dataset=rosbag", f"dataset.path={bag}", *topics, *SMALL, "hydra.run.dir=b"], tmp_path

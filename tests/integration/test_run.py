@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import pytest
 import torch
+from run_helpers import ffusion
 from spread import TEST_SEED, TEST_THREADS
 
-from ffframework.cli.hydra_app import CONF_DIR
+from ffframework.config.compose import compose_config
 from ffframework.plugins import registry
 
 pytestmark = pytest.mark.slow
@@ -57,19 +56,6 @@ TINY = [
 ]
 
 
-def compose(overrides):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    registry.register_configstore()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = hydra_compose("run", overrides=list(overrides))
-    GlobalHydra.instance().clear()
-    return cfg
-
-
 class Corrupted:
     """The dataset with one frame's depth replaced by NaN (a sensor glitch)."""
 
@@ -105,11 +91,11 @@ def _view_error(system, frames):
 
 @pytest.fixture(scope="module")
 def lockstep_run():
-    from ffframework.slam.app import build_system
     from ffframework.slam.loop import run_lockstep
+    from ffframework.slam.system import build_system
 
     n = torch.get_num_threads()
-    cfg = compose([*SCENE, *TINY, "init_pose=gt", f"seed={TEST_SEED}"])
+    cfg = compose_config("run", [*SCENE, *TINY, "init_pose=gt", f"seed={TEST_SEED}"])
     ds = registry.build("dataset", cfg.dataset)
     probe = [ds[i] for i in (0, 5, 10, 15)]
     system = build_system(cfg)
@@ -173,7 +159,7 @@ def test_corrupted_frame_does_not_corrupt_the_map(lockstep_run):
 
 
 def test_run_task_writes_outputs_and_resumes(tmp_path):
-    from ffframework.slam.app import run_task
+    from ffframework.cli.run import run_task
     from ffframework.slam.metrics import read_tum
 
     base = [
@@ -183,7 +169,7 @@ def test_run_task_writes_outputs_and_resumes(tmp_path):
         "tracker.iterations=3",
         "mapper.iterations=2",
     ]
-    first = run_task(compose([*base, "max_frames=3"]), out_dir=tmp_path / "a")
+    first = run_task(compose_config("run", [*base, "max_frames=3"]), out_dir=tmp_path / "a")
     for name in ("metrics.json", "trajectory.txt", "map.pt"):
         assert (tmp_path / "a" / name).is_file(), name
     m = json.loads((tmp_path / "a" / "metrics.json").read_text())
@@ -203,23 +189,13 @@ def test_run_task_writes_outputs_and_resumes(tmp_path):
     ts, poses = read_tum(tmp_path / "a" / "trajectory.txt")
     assert len(ts) == 3 and poses.shape == (3, 4, 4)
     second = run_task(
-        compose([*base, "max_frames=5", f"resume={tmp_path / 'a' / 'map.pt'}"]),
+        compose_config("run", [*base, "max_frames=5", f"resume={tmp_path / 'a' / 'map.pt'}"]),
         out_dir=tmp_path / "b",
     )
     assert second["frames"] == 5
     # the resumed map keeps its clicks; the dataset's own are not queued a second time
     assert second["clicks"] == first["clicks"] > 0
     assert len(read_tum(tmp_path / "b" / "trajectory.txt")[0]) == 5
-
-
-def _ffusion(*args, cwd):
-    return subprocess.run(
-        [sys.executable, "-m", "ffframework.cli.main", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
 
 
 def test_cli_run_end_to_end(tmp_path):
@@ -229,8 +205,10 @@ def test_cli_run_end_to_end(tmp_path):
         "tracker.iterations=2",
         "mapper.iterations=1",
         "max_frames=3",
+        "keyframe=every_n",  # frames 1 and 2 are no keyframes: feature fidelity is measured
+        "keyframe.n=3",
     ]
-    r = _ffusion("run", *SCENE, *TINY, *quick, f"hydra.run.dir={out}", cwd=tmp_path)
+    r = ffusion("run", *SCENE, *TINY, *quick, f"hydra.run.dir={out}", cwd=tmp_path, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert {p.name for p in out.iterdir()} >= {"metrics.json", "trajectory.txt", "map.pt", ".hydra"}
     assert "ffusion run: 3 frames" in r.stdout
@@ -242,28 +220,55 @@ def test_cli_run_end_to_end(tmp_path):
     assert m["feature_knn_2d"]["scored_frames"] == m["scored_frames"] == [1, 2]
     assert len(list((out / "segmentation").glob("frame*.png"))) == 2
     assert "segmentation (feature_nn head" in r.stdout and "vs feature_knn_2d" in r.stdout
+    # label-free fidelity on the non-keyframes, probed by the clicks' features
+    fid = m["feature_fidelity"]
+    assert fid["frames"] == [1, 2] and fid["n_frames"] == 2 and fid["probe_source"] == "clicks"
+    assert -1.0 <= fid["mean_cosine"] <= 1.0 and 0.0 <= fid["label_agreement"] <= 1.0
+    assert fid["n_cells"] > 0 and "feature fidelity on 2 non-keyframes" in r.stdout
 
 
 def test_run_without_clicks_or_with_scoring_off_has_no_segmentation_scores(tmp_path):
-    from ffframework.slam.app import run_task
+    from ffframework.cli.run import run_task
 
     quick = ["mapper.bootstrap_iterations=5", "tracker.iterations=1", "mapper.iterations=1"]
+    quick += ["keyframe=every_n", "keyframe.n=3"]  # frame 1 is no keyframe
     m = run_task(
-        compose([*SCENE, *TINY, *quick, "max_frames=2", "clicks=null", "viz=none"]),
+        compose_config("run", [*SCENE, *TINY, *quick, "max_frames=2", "clicks=null", "viz=none"]),
         out_dir=tmp_path,
     )
     assert m["clicks"] == 0 and "miou" not in m and not (tmp_path / "segmentation").exists()
+    assert m["feature_fidelity"]["probe_source"] == "held_out_cells"  # no clicks: probe cells
     off = run_task(
-        compose([*SCENE, *TINY, *quick, "max_frames=2", "segmentation.enabled=false", "viz=none"]),
+        compose_config(
+            "run",
+            [
+                *SCENE,
+                *TINY,
+                *quick,
+                "max_frames=2",
+                "segmentation.enabled=false",
+                "fidelity.enabled=false",
+                "viz=none",
+            ],
+        ),
         out_dir=tmp_path / "off",
     )
     assert (
         off["clicks"] > 0 and "miou" not in off and not (tmp_path / "off" / "segmentation").exists()
     )
+    assert "feature_fidelity" not in off
 
 
 def test_cli_cfg_job_prints_the_composed_config(tmp_path):
-    r = _ffusion("run", "--cfg", "job", "mode=realtime", "frontend=random_projection", cwd=tmp_path)
+    r = ffusion(
+        "run",
+        "--cfg",
+        "job",
+        "mode=realtime",
+        "frontend=random_projection",
+        cwd=tmp_path,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     for text in (
         "mode: realtime",
@@ -283,7 +288,7 @@ def test_cli_multirun_with_the_joblib_launcher_makes_one_dir_per_job(tmp_path):
         "max_frames=2",
         "save_map=false",
     ]
-    r = _ffusion(
+    r = ffusion(
         "run",
         "-m",
         *SCENE,
@@ -295,6 +300,7 @@ def test_cli_multirun_with_the_joblib_launcher_makes_one_dir_per_job(tmp_path):
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
         "hydra.sweep.subdir=${hydra.job.num}_seed${seed}",
         cwd=tmp_path,
+        timeout=600,
     )
     assert r.returncode == 0, r.stderr[-3000:]
     jobs = sorted(
@@ -306,13 +312,16 @@ def test_cli_multirun_with_the_joblib_launcher_makes_one_dir_per_job(tmp_path):
 
 
 def test_clicks_on_classes_the_ground_truth_does_not_name_are_not_scored(tmp_path, capsys):
+    from ffframework.cli.run import run_task
     from ffframework.datasets.clicks import Click, save_clicks
-    from ffframework.slam.app import run_task
 
     clicks = save_clicks(tmp_path / "clicks.json", [Click(0, 80.5, 60.5, "my_thing")])
     quick = ["mapper.bootstrap_iterations=5", "tracker.iterations=1", "mapper.iterations=1"]
+    quick += ["keyframe=every_n", "keyframe.n=3"]  # frame 1 is no keyframe
     m = run_task(
-        compose([*SCENE, *TINY, *quick, "max_frames=3", f"clicks={clicks}", "viz=none"]),
+        compose_config(
+            "run", [*SCENE, *TINY, *quick, "max_frames=3", f"clicks={clicks}", "viz=none"]
+        ),
         out_dir=tmp_path / "out",
     )
     assert m["classes"] == ["my_thing"] and m["miou"] is None

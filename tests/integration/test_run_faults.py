@@ -15,17 +15,20 @@ import json
 import os
 import random
 import signal
+import struct
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import pytest
 import torch
+from run_helpers import QUIET_RUN, TINY_MAP
 
 from ffframework.cli.main import main
+from ffframework.mapfile import format as persistence
 from ffframework.plugins import registry
-from ffframework.slam import persistence
 
 pytestmark = pytest.mark.slow
 
@@ -37,14 +40,7 @@ TINY = [
     "dataset.generator.height=36",
     "dataset.generator.supersample=1",
     "dataset.generator.instances=1",
-    "frontend=random_projection",
-    "frontend.k=8",
-    "frontend.stride=4",
-    "encoder=fourier",
-    "encoder.num_freqs=4",
-    "scene.hidden_dim=32",
-    "keyframe=every_n",
-    "keyframe.n=2",
+    *TINY_MAP,
     "tracker.iterations=1",
     "tracker.n_pixels=64",
     # what is on disk is under test, not tracking: no frame may count as lost
@@ -58,9 +54,7 @@ TINY = [
     "mapper.feature_rays_per_frame=8",
     "mapper.window=2",
     "segmentation.enabled=false",
-    "viz=none",
-    "threads=1",
-    "progress=false",
+    *QUIET_RUN,
 ]
 FRAMES = "dataset.generator.frames=6"  # one cached scene for the in-process runs
 
@@ -101,8 +95,8 @@ def failed_run(tmp_path_factory):
 
 
 def test_an_exception_at_frame_k_leaves_a_map_of_the_frames_before(failed_run):
+    from ffframework.mapfile.saved import load_saved_map
     from ffframework.slam.metrics import read_tum
-    from ffframework.viz.mapfile import load_saved_map
 
     rc, log, out = failed_run
     assert rc != 0, log
@@ -184,8 +178,18 @@ def test_ctrl_c_ends_a_live_stream_and_finishes_the_run(tmp_path):
 
 
 def _flip(blob: bytes, rng: random.Random) -> bytes:
+    """Flip 8 bytes inside the stored data of the map's largest record (network weights).
+
+    A flip anywhere in the file can land in the zip container's alignment padding, which
+    no reader looks at; inside a record's data it changes the content.
+    """
+    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
+        info = max(zf.infolist(), key=lambda i: i.compress_size)
+    # local file header: 30 bytes, then the name and the extra field (lengths at 26 and 28)
+    name_len, extra_len = struct.unpack_from("<HH", blob, info.header_offset + 26)
+    start = info.header_offset + 30 + name_len + extra_len
+    at = rng.randrange(start, start + info.compress_size - 8)
     b = bytearray(blob)
-    at = rng.randrange(len(b) // 4, len(b) - 16)
     for j in range(at, at + 8):
         b[j] ^= 0x5A
     return bytes(b)

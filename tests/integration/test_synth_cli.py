@@ -1,38 +1,27 @@
 """`ffusion synth` writes a scene that both `dataset=synthetic` and `dataset=threedmatch` read."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 import torch
+from run_helpers import ffusion
 
+from ffframework.config.compose import compose_config
 from ffframework.plugins import registry
 
 TINY = ["width=128", "height=96", "frames=3", "instances=1", "supersample=1", "seed=2"]
 
 
 def _ffusion(*args, cwd):
-    cmd = [sys.executable, "-m", "ffframework.cli.main", "synth", *args]
-    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=300)
+    return ffusion("synth", *args, cwd=cwd, timeout=300)
 
 
 def _build(group_option: str, overrides: dict):
-    """Compose `dataset=<option>` through Hydra's ConfigStore, as `ffusion run` does."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from ffframework.cli.hydra_app import CONF_DIR
-
-    registry.register_configstore()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(
-            config_name=None,
-            overrides=[f"+dataset={group_option}"]
-            + [f"dataset.{k}={v}" for k, v in overrides.items()],
-        )
-    GlobalHydra.instance().clear()
+    """Build the dataset of the run config with `dataset=<option>`, as `ffusion run` does."""
+    cfg = compose_config(
+        "run",
+        [f"dataset={group_option}"] + [f"dataset.{k}={v}" for k, v in overrides.items()],
+    )
     return registry.build("dataset", cfg.dataset)
 
 

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import torch
 
+from ffframework.cli.eval import summarize_main as main
 from ffframework.eval.frames import select_eval_frames
 from ffframework.eval.groundtruth import IGNORE, label_names, remap_labels, split_part
 from ffframework.eval.report import overlay_panel, results_table
-from ffframework.eval.summarize import main, summarize
+from ffframework.eval.summarize import summarize
 
 
 def _job(root, name, seed, miou, overrides=("seed=0",)):

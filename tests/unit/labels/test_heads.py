@@ -64,7 +64,9 @@ def test_fit_rejects_bad_labels_and_dims():
         head.fit(_render(torch.ones(1, 3)), torch.tensor([1]))
     with pytest.raises(ValueError, match="feature_dim=3"):
         head.fit(_render(torch.ones(1, 4)), torch.tensor([0]))
-    with pytest.raises(ValueError, match="labels of shape"):
+    with pytest.raises(
+        ValueError, match=r"labels \(one per click ray\) must have shape \(2,\), got \(1,\)"
+    ):
         head.fit(_render(torch.ones(2, 3)), torch.tensor([0]))
     with pytest.raises(ValueError, match="reads rendered 'feature'"):
         head.predict(_render(semantics=torch.ones(2, 1)))

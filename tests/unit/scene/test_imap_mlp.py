@@ -1,10 +1,10 @@
 import pytest
 import torch
 
+from ffframework.assembly import scene_kwargs
 from ffframework.encoders.fourier import FourierEncoder
 from ffframework.encoders.off_axis import OffAxisEncoder
 from ffframework.interfaces import SceneNetwork
-from ffframework.plugins.contracts import scene_kwargs
 from ffframework.plugins.registry import build_by_name
 from ffframework.scene.imap_mlp import ImapMLP
 

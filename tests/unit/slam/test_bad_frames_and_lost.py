@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import look_pose, room_frame, small_cfg
+from room_scene import look_pose, room_frame, small_cfg
+from run_helpers import QUIET_RUN
 
-from ffframework.cli.hydra_app import CONF_DIR
+from ffframework.config.compose import compose_config
 from ffframework.datasets import io as dio
 from ffframework.datasets.base import BadFrameError
 from ffframework.interfaces import Tracker, TrackResult
-from ffframework.plugins import registry
 from ffframework.slam.metrics import read_lost, read_tum
 from ffframework.slam.system import ClassLimitError, OnlineSystem
 
@@ -45,26 +45,11 @@ TINY = [
     "mapper.bootstrap_iterations=100",
     "mapper.rays_per_frame=100",
     "mapper.window=3",
-    "viz=none",
     "clicks=null",
-    "threads=1",
-    "progress=false",
+    *QUIET_RUN,
 ]
 #: A frame that does not fit the map is a tracking failure (off by default).
 STRICT = ["tracker.min_good_fraction=0.4", "tracker.lost_after=2"]
-
-
-def compose(overrides):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    registry.register_configstore()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = hydra_compose("run", overrides=list(overrides))
-    GlobalHydra.instance().clear()
-    return cfg
 
 
 def sequence(shared: Path, dst: Path, n: int, unrelated: tuple[int, ...] = ()) -> Path:
@@ -91,9 +76,9 @@ def _truncate(path: Path) -> None:
 
 
 def _run(overrides, out):
-    from ffframework.slam.app import run_task
+    from ffframework.cli.run import run_task
 
-    return run_task(compose([*TINY, *overrides]), out_dir=out)
+    return run_task(compose_config("run", [*TINY, *overrides]), out_dir=out)
 
 
 def test_bad_frames_are_skipped_with_a_warning_and_counted(shared_data, tmp_path):

@@ -2,7 +2,7 @@ import math
 
 import pytest
 import torch
-from conftest import RoomScene, look_pose, room_frame
+from room_scene import RoomScene, look_pose, room_frame
 
 from ffframework.interfaces import TrackResult
 from ffframework.plugins import registry

@@ -1,6 +1,6 @@
 import pytest
 import torch
-from conftest import look_pose, room_frame
+from room_scene import look_pose, room_frame
 from spread import TEST_SEED
 
 from ffframework.plugins import registry
@@ -35,6 +35,8 @@ def _setup(k=K, **cfg):
         "window": 3,
         "lr": 0.005,
         "iterations": 5,
+        # the score thresholds here were measured with this weight (the run's is 10.0)
+        "feature_weight": 1.0,
     }
     settings.update(cfg)
     return st, Mapper(st, EveryNKeyframePolicy(n=2), MapperConfig(**settings))

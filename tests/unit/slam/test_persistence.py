@@ -1,9 +1,10 @@
 import pytest
 import torch
-from conftest import look_pose, room_frame, small_cfg
+from room_scene import look_pose, room_frame, small_cfg
 
+from ffframework.mapfile import format as persistence
+from ffframework.mapfile.system import resume_system, save_system
 from ffframework.renderers.image import render_image
-from ffframework.slam import persistence
 from ffframework.slam.system import OnlineSystem
 
 
@@ -26,9 +27,9 @@ def test_save_load_round_trip_gives_identical_renders(tmp_path):
     system = _run()
     system.state.add_click(0, 10.5, 20.5, "wall")
     system.mapper.run(None, 1)  # the head grows
-    path = system.save_map(tmp_path / "map.pt")
+    path = save_system(system, tmp_path / "map.pt")
     other = OnlineSystem(small_cfg(seed=5))  # different initialisation
-    other.load_map(path)
+    resume_system(other, path)
     pose = look_pose(0.03, 0.01, 0.0, yaw_deg=2)
     a, b = _render(system, pose), _render(other, pose)
     for key in ("depth", "feature", "semantics"):
@@ -50,9 +51,9 @@ def test_save_load_round_trip_gives_identical_renders(tmp_path):
 
 def test_resume_continues_tracking(tmp_path):
     system = _run(3)
-    path = system.save_map(tmp_path / "map.pt")
+    path = save_system(system, tmp_path / "map.pt")
     other = OnlineSystem(small_cfg())
-    other.load_map(path)
+    resume_system(other, path)
     other.process_frame(room_frame(3, look_pose(0.06, 0, 0)))
     assert other.state.counters["frames"] == 4
     assert 3 in other.state.poses
@@ -60,7 +61,7 @@ def test_resume_continues_tracking(tmp_path):
 
 def test_interrupted_save_leaves_the_previous_map_intact(tmp_path, monkeypatch):
     system = _run(2)
-    path = system.save_map(tmp_path / "map.pt")
+    path = save_system(system, tmp_path / "map.pt")
     before = path.read_bytes()
     real_save = torch.save
 
@@ -71,7 +72,7 @@ def test_interrupted_save_leaves_the_previous_map_intact(tmp_path, monkeypatch):
     monkeypatch.setattr(torch, "save", crash)
     system.process_frame(room_frame(2, look_pose(0.04, 0, 0)))
     with pytest.raises(KeyboardInterrupt):
-        system.save_map(path)
+        save_system(system, path)
     monkeypatch.setattr(torch, "save", real_save)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["map.pt"]  # no temporary file left
@@ -80,7 +81,7 @@ def test_interrupted_save_leaves_the_previous_map_intact(tmp_path, monkeypatch):
 
 def test_incompatible_files_fail_clearly(tmp_path):
     system = _run(1)
-    path = system.save_map(tmp_path / "map.pt")
+    path = save_system(system, tmp_path / "map.pt")
     data = torch.load(path, weights_only=True)
     data["format_version"] = 99
     torch.save(data, tmp_path / "future.pt")
@@ -96,7 +97,7 @@ def test_incompatible_files_fail_clearly(tmp_path):
         persistence.load_map(tmp_path / "missing.pt")
     wider = OnlineSystem(small_cfg(features=False))
     with pytest.raises(persistence.MapFormatError, match="front-end and renderer"):
-        wider.load_map(path)
+        resume_system(wider, path)
 
 
 # ---------------------------------------------------------------------- maps are data
@@ -106,7 +107,7 @@ def test_incompatible_files_fail_clearly(tmp_path):
 def saved_map(tmp_path_factory):
     """One small map (two frames, a web token in its config), shared by the tests below."""
     system = _run(2, web={"host": "0.0.0.0", "token": "s3cret-t0ken"})
-    return system.save_map(tmp_path_factory.mktemp("saved") / "map.pt")
+    return save_system(system, tmp_path_factory.mktemp("saved") / "map.pt")
 
 
 def _saved(tmp_path, saved_map):
@@ -122,7 +123,7 @@ def _resave(data, path):
 
 
 def _one_line_error(path):
-    from ffframework.viz.mapfile import load_saved_map
+    from ffframework.mapfile.saved import load_saved_map
 
     with pytest.raises(persistence.MapFormatError) as info:
         load_saved_map(path)
@@ -132,7 +133,7 @@ def _one_line_error(path):
 
 
 def test_map_records_registered_options_and_no_web_token(tmp_path, saved_map):
-    from ffframework.viz.mapfile import load_saved_map
+    from ffframework.mapfile.saved import load_saved_map
 
     path = _saved(tmp_path, saved_map)
     assert b"s3cret-t0ken" not in path.read_bytes()
@@ -191,7 +192,7 @@ def test_crafted_components_are_refused_and_nothing_runs(tmp_path, saved_map, cr
 def test_old_format_maps_with_registered_targets_still_load(tmp_path, saved_map):
     import yaml
 
-    from ffframework.viz.mapfile import load_saved_map
+    from ffframework.mapfile.saved import load_saved_map
 
     path = _saved(tmp_path, saved_map)
     raw = torch.load(path, weights_only=True)
@@ -268,12 +269,12 @@ def test_resume_keeps_the_records_of_skipped_and_lost_frames(tmp_path):
     system = _run(3)
     with pytest.warns(RuntimeWarning, match="frame 3 skipped"):
         system.skip_frame(3, "no valid depth", "/data/depth/000003.png")
-    system._lost_reasons[2] = "diverged: loss grew 9x"
-    path = system.save_map(tmp_path / "map.pt")
+    system.lost_reasons[2] = "diverged: loss grew 9x"
+    path = save_system(system, tmp_path / "map.pt")
     other = OnlineSystem(small_cfg())
-    other.load_map(path)
+    resume_system(other, path)
     assert other.skipped_frames == system.skipped_frames
-    assert other._lost_reasons == {2: "diverged: loss grew 9x"}
+    assert other.lost_reasons == {2: "diverged: loss grew 9x"}
     bad = persistence.load_map(path)
     bad["skipped_frames"] = [{"frame": "three", "reason": 1}]
     with pytest.raises(persistence.MapFormatError, match="skipped_frames"):

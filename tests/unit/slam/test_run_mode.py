@@ -3,7 +3,7 @@ from types import SimpleNamespace
 import pytest
 from omegaconf import OmegaConf
 
-from ffframework.slam.app import run_mode
+from ffframework.cli.run import run_mode
 
 
 def test_a_live_source_runs_in_real_time_unless_the_command_line_says_lockstep():
@@ -16,8 +16,8 @@ def test_a_live_source_runs_in_real_time_unless_the_command_line_says_lockstep()
 
 
 def test_mode_on_the_command_line_wins_for_a_live_source(monkeypatch):
-    from ffframework.slam import app
+    from ffframework.cli import run as app
 
-    monkeypatch.setattr(app, "_set_on_command_line", lambda key: key == "mode")
+    monkeypatch.setattr(app, "set_on_command_line", lambda key: key == "mode")
     cfg = OmegaConf.create({"mode": "lockstep"})
     assert run_mode(cfg, SimpleNamespace(live=True)) == "lockstep"

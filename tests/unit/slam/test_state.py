@@ -2,7 +2,7 @@ import threading
 
 import pytest
 import torch
-from conftest import INTR, RoomScene, look_pose, room_frame
+from room_scene import INTR, RoomScene, look_pose, room_frame
 
 from ffframework.interfaces import Frame
 from ffframework.plugins import registry

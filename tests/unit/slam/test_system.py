@@ -2,7 +2,7 @@ import math
 
 import pytest
 import torch
-from conftest import look_pose, room_frame, small_cfg
+from room_scene import look_pose, room_frame, small_cfg
 
 from ffframework.interfaces import Visualizer
 from ffframework.slam.loop import LatestSlot, frame_times, run_lockstep, run_realtime

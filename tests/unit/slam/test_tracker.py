@@ -2,7 +2,7 @@ import math
 
 import pytest
 import torch
-from conftest import INTR, RoomScene, look_pose, room_frame
+from room_scene import INTR, RoomScene, look_pose, room_frame
 from spread import TEST_SEED
 
 from ffframework import geometry

@@ -1,0 +1,185 @@
+"""Which methods an experiment compares, how its rows are named, and running them on one scene.
+
+``eval.methods`` picks among :data:`METHODS`; ``fused`` and ``feature_knn_2d`` run once
+per front-end (``eval.frontends``, default the config's own), ``fused`` read out by
+every label head of ``eval.heads``. How each method runs is in
+:mod:`ffframework.eval.runner`; this module decides which runs are made and names
+them (``fused[efficientnet_lite0]/feature_nn``, ``feature_knn_2d[...]``, ``ilabel``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from ffframework.eval.clicks import SceneClicks
+from ffframework.eval.frames import EvalFrames
+from ffframework.eval.options import as_list, option, plain
+from ffframework.eval.runner import MethodRun, frontend_name, run_fused, run_knn_2d
+from ffframework.plugins import registry
+
+__all__ = [
+    "DEFAULT_HEAD",
+    "METHODS",
+    "method_name",
+    "frontend_names",
+    "requested_methods",
+    "requested_heads",
+    "run_methods",
+]
+
+#: The label head reported as "the fused system" in tables and margins (the best of the
+#: three measured in docs/results.md).
+DEFAULT_HEAD = "feature_nn"
+
+#: The methods ``eval.methods`` may name, in the order they are run.
+METHODS = ("fused", "feature_knn_2d", "ilabel")
+
+#: Config keys merged into the system for ``ilabel`` unless ``eval.ilabel_overrides`` says
+#: otherwise: no features, a colour head (geometry + colour, photometric loss).
+ILABEL_OVERRIDES = {"features": False, "scene": {"colour": True}}
+
+
+def method_name(kind: str, frontend: str | None = None, head: str | None = None) -> str:
+    """Row name: ``fused[efficientnet_lite0]/feature_nn``, ``feature_knn_2d[...]``, ``ilabel``."""
+    if kind == "fused":
+        return f"fused[{frontend}]/{head}"
+    if kind == "feature_knn_2d":
+        return f"feature_knn_2d[{frontend}]"
+    return kind
+
+
+def frontend_names(cfg: Any) -> list[str]:
+    """Front-end option names to run: ``eval.frontends``, else the config's front-end.
+
+    The config's front-end is named by Hydra's choice when running under Hydra, else
+    found in the registry by its ``_target_``.
+
+    Raises:
+        ValueError: The front-end cannot be named.
+    """
+    names = plain(option(cfg, "eval.frontends"))
+    if names:
+        return [str(n) for n in ([names] if isinstance(names, str) else names)]
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        choice = HydraConfig.get().runtime.choices.get("frontend")
+        if choice:
+            return [str(choice)]
+    except (ImportError, ValueError):
+        pass
+    name = frontend_name(option(cfg, "frontend"))
+    if name is not None:
+        return [name]
+    raise ValueError("eval: cannot tell the front-end; set eval.frontends=[NAME, ...]")
+
+
+def requested_methods(ev: Any) -> list[str]:
+    """``eval.methods`` (default all of :data:`METHODS`).
+
+    Raises:
+        ValueError: A name that is not one of :data:`METHODS`.
+    """
+    methods = [str(m) for m in as_list(option(ev, "methods", list(METHODS)))]
+    unknown = set(methods) - set(METHODS)
+    if unknown:
+        raise ValueError(
+            f"eval.methods: unknown {sorted(unknown)}; choose from {', '.join(METHODS)}"
+        )
+    return methods
+
+
+def requested_heads(ev: Any) -> list[str]:
+    """``eval.heads``: the label heads the fused system is read out with (``feature_nn``)."""
+    return [str(h) for h in as_list(option(ev, "heads", [DEFAULT_HEAD]))]
+
+
+def run_methods(
+    cfg: Any,
+    dataset: Sequence,
+    clicks: SceneClicks,
+    frames: EvalFrames,
+    *,
+    scene: str,
+    log: Callable[[str], Any] = print,
+) -> dict[str, MethodRun]:
+    """Run every requested method on one scene.
+
+    Per front-end the fused system runs first and its built front-end is reused by
+    ``feature_knn_2d``; with a part split the baseline is also run with the coverage
+    clicks only (its ``before_part`` snapshot), the counterpart of the fused system's
+    map frozen before the part click.
+
+    Args:
+        cfg: The composed eval config.
+        dataset: The scene's frames.
+        clicks: The scene's clicks, schedule and part split.
+        frames: The scored frames.
+        scene: Scene name, for the log.
+        log: Progress lines go here.
+
+    Returns:
+        Row name (:func:`method_name`) -> the method's predictions.
+
+    Raises:
+        ValueError: ``eval.methods`` names an unknown method.
+    """
+    ev = option(cfg, "eval", {})
+    methods = requested_methods(ev)
+    heads = requested_heads(ev)
+    chunk = int(option(ev, "chunk", 4096))
+    n_frames = len(dataset)
+    runs: dict[str, MethodRun] = {}
+    for fe in frontend_names(cfg):
+        system = None
+        if "fused" in methods:
+            log(f"[eval] scene {scene}: fused system with {fe} ({n_frames} frames)")
+            fused, system = run_fused(
+                cfg,
+                dataset,
+                clicks.clicks,
+                frames,
+                heads,
+                frontend=fe,
+                schedule_at=clicks.schedule_at,
+                snapshot_before=clicks.snapshot_before,
+                chunk=chunk,
+            )
+            for h, r in fused.items():
+                runs[method_name("fused", fe, h)] = r
+        if "feature_knn_2d" in methods:
+            frontend = getattr(system, "frontend", None)
+            if frontend is None:
+                frontend = registry.build("frontend", registry.config_for("frontend", fe))
+            dev = str(option(cfg, "device", "cpu"))
+            knn = run_knn_2d(frontend, dataset, clicks.clicks, frames, clicks.classes, device=dev)
+            if clicks.split is not None:
+                before = run_knn_2d(
+                    frontend,
+                    dataset,
+                    clicks.coverage_clicks,
+                    frames,
+                    clicks.coverage_classes,
+                    device=dev,
+                )
+                knn.snapshots["before_part"] = before.preds
+            runs[method_name("feature_knn_2d", fe)] = knn
+        del system  # free this front-end's map before the next one is built
+    if "ilabel" in methods:
+        log(f"[eval] scene {scene}: ilabel (features off, colour on)")
+        overrides = plain(option(ev, "ilabel_overrides")) or ILABEL_OVERRIDES
+        il, _ = run_fused(
+            cfg,
+            dataset,
+            clicks.clicks,
+            frames,
+            ["semantic_mlp"],
+            frontend=None,
+            overrides=overrides,
+            schedule_at=clicks.schedule_at,
+            snapshot_before=clicks.snapshot_before,
+            chunk=chunk,
+        )
+        runs["ilabel"] = il["semantic_mlp"]
+    return runs

@@ -1,0 +1,115 @@
+"""Relocalisation while tracking is lost: track a frame from several prior poses.
+
+While the system is lost it tracks each frame from the last good pose and from the
+poses of the keyframes nearest it. Trackers take their initial pose from
+``state.recent_good_poses()`` / ``state.last_good_pose``; :class:`PriorView` answers
+both with one given prior, so this works for every tracker that follows that contract,
+and the tracker's own acceptance tests decide which poses are accepted.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from ffframework import geometry
+from ffframework.interfaces import Frame, TrackResult
+from ffframework.slam.state import SlamState
+
+__all__ = ["PriorView", "pose_distance", "relocalisation_priors", "relocalise"]
+
+#: ``(frame, time, (4, 4) pose)`` a tracker starts from.
+Prior = tuple[int, float, Tensor]
+
+
+class PriorView:
+    """The SLAM state as a tracker sees it, with one given pose as its only prior.
+
+    Answers ``last_good_pose`` and ``recent_good_poses`` with ``prior`` and passes
+    everything else to the real state.
+
+    Args:
+        state: The real SLAM state.
+        prior: ``(frame, time, (4, 4) pose)`` to track from.
+    """
+
+    def __init__(self, state: SlamState, prior: Prior) -> None:
+        self._state = state
+        self._prior = prior
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._state, name)
+
+    @property
+    def last_good_pose(self) -> Tensor:
+        """``(4, 4)`` the prior pose."""
+        return self._prior[2].clone()
+
+    def recent_good_poses(self, n: int = 2) -> list[Prior]:
+        """The prior alone (so a constant-velocity prediction is the prior itself)."""
+        del n
+        return [(self._prior[0], self._prior[1], self._prior[2].clone())]
+
+
+def pose_distance(a: Tensor, b: Tensor) -> float:
+    """Translation (m) plus 0.3 m per radian of rotation between two ``(4, 4)`` poses."""
+    translation, angle = geometry.pose_difference(a, b)
+    return translation + 0.3 * angle
+
+
+def relocalisation_priors(state: SlamState, n_keyframes: int) -> list[Prior]:
+    """Poses to track from while lost: the last good pose, then the nearest keyframes.
+
+    Args:
+        state: The SLAM state.
+        n_keyframes: How many keyframes (nearest the last good pose) to add.
+
+    Returns:
+        ``(frame, time, (4, 4) pose)`` of the last good pose and of the ``n_keyframes``
+        keyframes closest to it (mapper-optimised poses); empty without a good pose.
+    """
+    recent = state.recent_good_poses(1)
+    if not recent:
+        return []
+    anchor = recent[-1][2]
+    kfs = [kf for kf in state.keyframe_list() if kf.frame_index != recent[-1][0]]
+    kfs.sort(key=lambda kf: pose_distance(anchor, kf.pose().cpu()))
+    picked = kfs[:n_keyframes]
+    return [*recent, *((kf.frame_index, kf.timestamp, kf.pose().cpu()) for kf in picked)]
+
+
+def relocalise(tracker: Any, state: SlamState, frame: Frame, priors: list[Prior]) -> TrackResult:
+    """Track ``frame`` from each prior; the accepted pose with the lowest loss.
+
+    Args:
+        tracker: The run's tracker (``track(frame, state) -> TrackResult``).
+        state: The SLAM state.
+        frame: The (prepared) frame.
+        priors: Poses to start from (:func:`relocalisation_priors`).
+
+    Returns:
+        The best accepted result, or a diverged result (the last good pose) naming the
+        priors when the tracker accepted none.
+    """
+    best: TrackResult | None = None
+    last = ""
+    for prior in priors:
+        tr = tracker.track(frame, PriorView(state, prior))
+        if tr.diverged:
+            last = tr.message
+        elif best is None or tr.loss < best.loss:
+            best = tr
+    if best is not None:
+        return best
+    fallback = state.last_good_pose
+    frames = [p[0] for p in priors]
+    return TrackResult(
+        (fallback if fallback is not None else torch.eye(4)).clone(),
+        math.nan,
+        0,
+        diverged=True,
+        message=f"lost: no pose found from the poses of frames {frames} ({last})",
+    )
