@@ -80,6 +80,14 @@ class ReadoutMode(StrEnum):
     fast = "fast"
 
 
+class AnchorSource(StrEnum):
+    """Where a click's feature anchor comes from."""
+
+    rendered = "rendered"
+    features = "features"
+    auto = "auto"
+
+
 @dataclass
 class CheckpointConfig:
     """``map.pt`` and ``trajectory.txt`` while the run goes on (``resume=`` continues).
@@ -129,6 +137,10 @@ class SegmentationConfig:
         band_samples: ``fast``: samples per ray in the band around the depth.
         band: ``fast``: half-width of the band, metres (null: the renderer's ``depth_band``).
         hole_stride: ``fast``: pixels without depth come from a grid this much coarser.
+        anchors: Where the clicks' feature vectors come from: ``rendered`` (the map's
+            decoded features along the click ray), ``features`` (the front-end's features
+            of the clicked keyframe) or ``auto`` (the front-end's where the click has no
+            measured depth): :func:`ffframework.labels.segment.render_clicks`.
     """
 
     enabled: bool = True
@@ -140,6 +152,7 @@ class SegmentationConfig:
     band_samples: int = 4
     band: float | None = None
     hole_stride: int = 4
+    anchors: AnchorSource = AnchorSource.rendered
 
 
 @dataclass

@@ -118,10 +118,13 @@ class _MapSnapshot:
     class_names: list[str]
 
 
-def _snapshot(system: Any, heads: Mapping[str, Any]) -> _MapSnapshot:
-    """Freeze the current map and fit ``heads`` on the current clicks."""
+def _snapshot(system: Any, heads: Mapping[str, Any], anchors: str = "rendered") -> _MapSnapshot:
+    """Freeze the current map and fit ``heads`` on the current clicks.
+
+    ``anchors``: the clicks' feature source (:func:`ffframework.labels.segment.render_clicks`).
+    """
     for head in heads.values():
-        refit_head(head, system.state)
+        refit_head(head, system.state, anchors)
     scene, renderer, _ = system.state.snapshot_map()
     return _MapSnapshot(scene, renderer, dict(heads), list(system.state.class_names))
 
@@ -137,6 +140,7 @@ def readout_settings(cfg: Any) -> dict[str, Any]:
     if mode is None:
         return {}
     return {
+        "anchors": str(option(cfg, "segmentation.anchors", "rendered")),
         "readout": str(mode),
         "band_samples": int(option(cfg, "segmentation.band_samples")),
         "band": option(cfg, "segmentation.band"),
@@ -216,7 +220,9 @@ def readout_heads(
     Returns:
         head name -> frame -> ``(H, W)`` int16 class ids of ``frames.classes`` (-1: none).
     """
-    return _readout(system, _snapshot(system, heads), frames, intrinsics, chunk, readout)
+    view = dict(readout or {})
+    anchors = str(view.pop("anchors", "rendered"))
+    return _readout(system, _snapshot(system, heads, anchors), frames, intrinsics, chunk, view)
 
 
 def run_fused(
@@ -272,7 +278,11 @@ def run_fused(
     for i in range(n):
         for label, at in snaps.items():
             if at == i and label not in snapshots:
-                snapshots[label] = _snapshot(system, {m: build_head(m, k) for m in heads})
+                snapshots[label] = _snapshot(
+                    system,
+                    {m: build_head(m, k) for m in heads},
+                    str(readout_settings(cfg).get("anchors", "rendered")),
+                )
         for c in schedule.due(i):
             try:
                 system.add_click(c.frame, c.u, c.v, c.cls)
@@ -288,8 +298,9 @@ def run_fused(
     t1 = time.perf_counter()
     readout = readout_settings(cfg)
     preds = readout_heads(system, head_objs, frames, dataset.intrinsics, chunk, readout)
+    view = {k2: v for k2, v in readout.items() if k2 != "anchors"}
     snap_preds = {
-        label: _readout(system, sn, frames, dataset.intrinsics, chunk, readout)
+        label: _readout(system, sn, frames, dataset.intrinsics, chunk, view)
         for label, sn in snapshots.items()
     }
     read_s = time.perf_counter() - t1

@@ -23,6 +23,7 @@ The state is duck-typed to :class:`ffframework.slam.state.SlamState`: ``scene``,
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -31,11 +32,13 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from ffframework import geometry
+from ffframework.frontends.sampling import sample_features
 from ffframework.interfaces import Intrinsics, RenderOutput, SceneNetwork
 from ffframework.labels.heads import FeatureCosineHead, FeatureNNHead
 from ffframework.renderers.readout import READOUT_MODES, readout_view
 
 __all__ = [
+    "ANCHOR_SOURCES",
     "render_clicks",
     "refit_head",
     "classify_view",
@@ -49,13 +52,31 @@ def _pix(x: float, size: int) -> int:
     return min(max(int(x), 0), size - 1)
 
 
+#: Where a click's feature anchor comes from (:func:`render_clicks`).
+ANCHOR_SOURCES = ("rendered", "features", "auto")
+
+
 @torch.no_grad()
-def render_clicks(state: Any, features: bool = True) -> tuple[RenderOutput | None, Tensor]:
+def render_clicks(
+    state: Any, features: bool = True, anchors: str = "rendered"
+) -> tuple[RenderOutput | None, Tensor]:
     """Render the active clicks' rays from the current map.
+
+    Args:
+        state: The map's state (module docstring).
+        features: Also decode the rays' features.
+        anchors: The clicks' feature vectors: ``rendered`` (the map's decoded features
+            along the click ray), ``features`` (the front-end's own features of the
+            clicked keyframe at the click, bilinear in its feature map) or ``auto``
+            (rendered where the click has measured depth, the front-end's where it has
+            none: without depth the ray has no known surface and its rendered feature is
+            the map's guess of empty space).
 
     Returns:
         ``(render of the M click rays or None when there is none, (M,) int64 class ids)``.
     """
+    if anchors not in ANCHOR_SOURCES:
+        raise ValueError(f"click anchors must be one of {ANCHOR_SOURCES}, got {anchors!r}")
     clicks = state.active_clicks()
     dev = next(iter(state.scene.parameters()), torch.zeros(0)).device
     labels = torch.tensor([c.class_id for c, _ in clicks], dtype=torch.long, device=dev)
@@ -80,16 +101,35 @@ def render_clicks(state: Any, features: bool = True) -> tuple[RenderOutput | Non
     finally:
         renderer.train(modes[0])
         scene.train(modes[1])
+    if features and anchors != "rendered" and out.feature is not None:
+        out = _front_end_anchors(out, clicks, hint, only_without_depth=anchors == "auto")
     return out, labels
 
 
-def refit_head(head: Any, state: Any) -> None:
-    """Align ``head``'s classes with the state's and refit it on the clicks' current renders."""
+def _front_end_anchors(
+    out: RenderOutput, clicks: list[Any], hint: Tensor, only_without_depth: bool
+) -> RenderOutput:
+    """``out`` with the clicks' features taken from their keyframes' feature maps."""
+    feats = out.feature.clone()
+    for j, (click, kf) in enumerate(clicks):
+        if kf.features is None or (only_without_depth and float(hint[j]) > 0):
+            continue
+        uv = torch.tensor([[float(click.u), float(click.v)]], device=kf.features.device)
+        feats[j] = sample_features(kf.features.float(), uv, kf.hw)[0].to(feats)
+    return dataclasses.replace(out, feature=feats)
+
+
+def refit_head(head: Any, state: Any, anchors: str = "rendered") -> None:
+    """Align ``head``'s classes with the state's and refit it on the clicks' current renders.
+
+    ``anchors``: where the clicks' feature vectors come from (:func:`render_clicks`).
+    """
     if hasattr(head, "sync_classes"):
         head.sync_classes(list(state.class_names))
     if not hasattr(head, "fit"):
         return
-    render, labels = render_clicks(state, features=getattr(head, "uses", "feature") == "feature")
+    uses_features = getattr(head, "uses", "feature") == "feature"
+    render, labels = render_clicks(state, features=uses_features, anchors=anchors)
     if render is not None:
         head.fit(render, labels)
 

@@ -255,7 +255,9 @@ class Mapper:
                         f"decodes {st.renderer.feature_dim}"
                     )
                 fout = self._render(fuv, intr_w[ffid], poses[ffid], fhint, True, gen)
-                terms["feature"] = cfg.feature_weight * losses.feature_loss(fout.feature, ftarget)
+                terms["feature"] = cfg.feature_weight * losses.feature_loss(
+                    fout.feature, ftarget, kind=cfg.feature_loss
+                )
 
         # semantics at clicked pixels of keyframes, with their optimised poses
         if cfg.semantic_weight > 0 and st.scene.num_classes > 0:

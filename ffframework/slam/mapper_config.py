@@ -32,6 +32,9 @@ class MapperConfig:
         depth_weight: Weight of the geometric loss.
         feature_weight: Weight of the feature loss. The L2 feature loss is a per-channel
             mean: x10 fits ``G`` in the few hundred steps a CPU run has (docs/results.md).
+        feature_loss: ``l2`` (the paper), ``cosine`` (1 - cosine similarity, the distance
+            of the cosine readouts) or ``l2+cosine``
+            (:func:`ffframework.renderers.losses.feature_loss`).
         semantic_weight: Weight of the semantic cross-entropy at clicks.
         colour_weight: Weight of the photometric loss (only when the scene renders colour).
         grid: ``[Gy, Gx]`` regions of image active sampling.
@@ -48,6 +51,7 @@ class MapperConfig:
     pose_lr: float = 0.001
     depth_weight: float = 1.0
     feature_weight: float = 10.0
+    feature_loss: str = "l2"
     semantic_weight: float = 1.0
     colour_weight: float = 1.0
     grid: list[int] = field(default_factory=lambda: [8, 8])
@@ -70,6 +74,11 @@ class MapperConfig:
         if not self.lr > 0 or self.pose_lr < 0:
             raise ValueError(
                 f"mapper: need lr > 0 and pose_lr >= 0, got lr={self.lr}, pose_lr={self.pose_lr}"
+            )
+        if self.feature_loss not in ("l2", "cosine", "l2+cosine"):
+            raise ValueError(
+                "mapper.feature_loss must be 'l2', 'cosine' or 'l2+cosine', "
+                f"got {self.feature_loss!r}"
             )
         if len(self.grid) != 2 or min(self.grid) < 1:
             raise ValueError(f"mapper.grid must be two positive ints, got {self.grid}")

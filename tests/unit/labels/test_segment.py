@@ -108,3 +108,32 @@ def test_one_render_serves_every_head_and_chunking_does_not_matter(field):
         classify_view(
             heads, state.scene, state.renderer, INTR, kf.pose(), 0.1, 4.0, depth=torch.ones(3, 3)
         )
+
+
+def test_click_anchors_from_the_front_end_where_the_click_has_no_depth(field):
+    from ffframework.frontends.sampling import sample_features
+
+    state, kf = field
+    fmap = torch.randn(6, 3, 4, generator=torch.Generator().manual_seed(1))
+    kf_feat = Keyframe.from_frame(
+        0, Frame(0, 0.0, kf.rgb, kf.depth, INTR), kf.pose(), fmap, "cpu", fixed=True
+    )
+    records = [ClickRecord(0, u, v, c, i) for i, (u, v, c) in enumerate(CLICKS)]
+    with_feats = SimpleNamespace(
+        **{**vars(state), "active_clicks": lambda: [(r, kf_feat) for r in records]}
+    )
+    rendered, _ = render_clicks(with_feats)
+    uv = torch.tensor([[u, v] for u, v, _ in CLICKS])
+    two_d = sample_features(kf_feat.features.float(), uv, (12, 16))  # as the keyframe keeps it
+    auto, _ = render_clicks(with_feats, anchors="auto")
+    # click "b" (12.5, 9.5) lands on the depth hole: its anchor is the front-end's feature
+    torch.testing.assert_close(auto.feature[1], two_d[1])
+    torch.testing.assert_close(auto.feature[[0, 2]], rendered.feature[[0, 2]])
+    assert not torch.allclose(rendered.feature[1], two_d[1])
+    every, _ = render_clicks(with_feats, anchors="features")
+    torch.testing.assert_close(every.feature, two_d)
+    head = FeatureNNHead(feature_dim=6)
+    refit_head(head, with_feats, anchors="features")
+    torch.testing.assert_close(head.anchors, two_d)
+    with pytest.raises(ValueError, match="anchors must be one of"):
+        render_clicks(with_feats, anchors="2d")

@@ -52,6 +52,23 @@ def test_feature_loss_l2_with_mask():
         feature_loss(pred, target[:, :1])
 
 
+def test_feature_loss_cosine_ignores_norm_and_sums_with_l2():
+    pred = torch.tensor([[2.0, 0.0], [0.0, 1.0]])
+    target = torch.tensor([[5.0, 0.0], [1.0, 0.0]])  # same direction; orthogonal
+    assert math.isclose(feature_loss(pred, target, kind="cosine").item(), (0 + 1) / 2)
+    scaled = feature_loss(3 * pred, target, kind="cosine")  # a feature's norm does not count
+    assert math.isclose(scaled.item(), 0.5, rel_tol=1e-6)
+    both = feature_loss(pred, target, kind="l2+cosine").item()
+    assert math.isclose(both, feature_loss(pred, target).item() + 0.5, rel_tol=1e-6)
+    mask = torch.tensor([True, False])
+    assert feature_loss(pred, target, mask, kind="cosine").item() == pytest.approx(0.0, abs=1e-6)
+    pred.requires_grad_(True)
+    feature_loss(pred, target, kind="cosine").backward()
+    assert torch.isfinite(pred.grad).all() and pred.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="kind must be one of"):
+        feature_loss(pred, target, kind="cos")
+
+
 def test_semantic_loss_ignores_and_validates():
     logits = torch.tensor([[2.0, 0.0], [0.0, 2.0], [5.0, -5.0]])
     labels = torch.tensor([0, -1, 1])
