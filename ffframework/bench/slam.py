@@ -376,6 +376,11 @@ def main(argv: Sequence[str]) -> int:
         default=",".join(TRACKERS),
         help="comma-separated tracker options, each case is run with each (default: all three)",
     )
+    p.add_argument(
+        "--sequences",
+        default=",".join(SEQUENCES),
+        help="comma-separated lockstep sequences (default: all of them)",
+    )
     p.add_argument("--skip-lockstep", action="store_true")
     p.add_argument("--skip-realtime", action="store_true")
     p.add_argument("--no-docs", action="store_true", help="do not rewrite docs/benchmarks.md")
@@ -389,7 +394,12 @@ def main(argv: Sequence[str]) -> int:
         update_docs_section("slam", _body(saved["records"], saved["machine"], NOTE))
         return 0
     data = Path(ns.data) if ns.data else _shared_data()
-    missing = [s for s in SEQUENCES if not (data / s).is_dir()]
+    sequences = [q.strip() for q in ns.sequences.split(",") if q.strip()]
+    if not sequences or set(sequences) - set(SEQUENCES):
+        print(f"ffusion bench slam: --sequences takes names of {', '.join(SEQUENCES)}")
+        return 2
+    needed = sequences if ns.skip_realtime else [*sequences, next(iter(SEQUENCES))]
+    missing = sorted({s for s in needed if not (data / s).is_dir()})
     if missing:
         print(
             f"ffusion bench slam: sequences {missing} not found under {data} "
@@ -407,8 +417,19 @@ def main(argv: Sequence[str]) -> int:
     base = [*CPU_OVERRIDES, *ns.overrides]
     load_before = _load()
     records: list[dict[str, Any]] = []
+    info = machine_info("cpu")
+    info["load_average_before"] = load_before
+
+    def record(rec: dict[str, Any]) -> None:
+        # the JSON is rewritten after every case, so an interrupted benchmark keeps its cases
+        records.append(rec)
+        print(_line(rec), flush=True)
+        info["load_average_after"] = _load()
+        write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
+
     if not ns.skip_lockstep:
-        for seq, reader in SEQUENCES.items():
+        for seq in sequences:
+            reader = SEQUENCES[seq]
             for tracker in trackers:
                 ov = [
                     *base,
@@ -417,8 +438,7 @@ def main(argv: Sequence[str]) -> int:
                     "mode=lockstep",
                     f"tracker={tracker}",
                 ]
-                records.append(run_case(f"lockstep, {tracker}", ov, ns.frames, False))
-                print(_line(records[-1]), flush=True)
+                record(run_case(f"lockstep, {tracker}", ov, ns.frames, False))
     if not ns.skip_realtime:
         for tracker in trackers:
             fast = fast_overrides(tracker)
@@ -436,10 +456,8 @@ def main(argv: Sequence[str]) -> int:
                     f"tracker={tracker}",
                     *extra,
                 ]
-                records.append(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
-                print(_line(records[-1]), flush=True)
-    info = machine_info("cpu")
-    info["load_average_before"], info["load_average_after"] = load_before, _load()
+                record(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
+    info["load_average_after"] = _load()
     write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
     if not ns.no_docs:
         update_docs_section("slam", _body(records, info, NOTE))

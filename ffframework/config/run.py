@@ -88,6 +88,13 @@ class AnchorSource(StrEnum):
     auto = "auto"
 
 
+class HoleReadout(StrEnum):
+    """How the pixels of a scored view without measured depth are labelled."""
+
+    map = "map"
+    front_end = "front_end"
+
+
 @dataclass
 class CheckpointConfig:
     """``map.pt`` and ``trajectory.txt`` while the run goes on (``resume=`` continues).
@@ -141,6 +148,10 @@ class SegmentationConfig:
             decoded features along the click ray), ``features`` (the front-end's features
             of the clicked keyframe) or ``auto`` (the front-end's where the click has no
             measured depth): :func:`ffframework.labels.segment.render_clicks`.
+        holes: Pixels of a scored view without measured depth: ``map`` (read out of the
+            map like every other pixel) or ``front_end`` (the front-end's own features of
+            the view, nearest click by cosine, as the 2D baseline labels them: where the
+            sensor saw no surface, the map holds no observed geometry to render).
     """
 
     enabled: bool = True
@@ -153,6 +164,7 @@ class SegmentationConfig:
     band: float | None = None
     hole_stride: int = 4
     anchors: AnchorSource = AnchorSource.rendered
+    holes: HoleReadout = HoleReadout.map
 
 
 @dataclass

@@ -129,6 +129,24 @@ def _snapshot(system: Any, heads: Mapping[str, Any], anchors: str = "rendered") 
     return _MapSnapshot(scene, renderer, dict(heads), list(system.state.class_names))
 
 
+def _hole_filler(system: Any) -> FeatureKNN2D | None:
+    """The front-end's own nearest-click labels, for pixels without measured depth.
+
+    The anchors are the clicks' front-end features in their keyframes (class ids in the
+    system's order); None when the run has no front-end or no click with features.
+    """
+    from ffframework.eval.fidelity import click_features
+
+    if getattr(system, "frontend", None) is None:
+        return None
+    feats, classes = click_features(system.state)
+    if feats is None:
+        return None
+    fill = FeatureKNN2D(system.frontend, system.device)
+    fill.anchors, fill.anchor_classes = feats.float(), classes.to(feats.device)
+    return fill
+
+
 def readout_settings(cfg: Any) -> dict[str, Any]:
     """The ``segmentation.readout`` settings of ``cfg`` as :func:`classify_view` keywords.
 
@@ -141,6 +159,7 @@ def readout_settings(cfg: Any) -> dict[str, Any]:
         return {}
     return {
         "anchors": str(option(cfg, "segmentation.anchors", "rendered")),
+        "holes": str(option(cfg, "segmentation.holes", "map")),
         "readout": str(mode),
         "band_samples": int(option(cfg, "segmentation.band_samples")),
         "band": option(cfg, "segmentation.band"),
@@ -161,6 +180,8 @@ def _readout(
     Class ids are translated from the system's class order to ``frames.classes`` (by name).
     """
     state = system.state
+    view = dict(readout or {})
+    fill = _hole_filler(system) if view.pop("holes", "map") == "front_end" else None
     lut = torch.tensor(
         [frames.classes.index(c) if c in frames.classes else -1 for c in snap.class_names] + [-1],
         dtype=torch.long,
@@ -191,8 +212,16 @@ def _readout(
             state.far,
             depth=frames.depth[i],
             chunk=chunk,
-            **dict(readout or {}),
+            **view,
         )
+        if fill is not None and frames.depth[i] is not None:
+            hole = frames.depth[i] <= 0  # no measured surface: the map's rays see a guess
+            if bool(hole.any()):
+                own = fill.predict(f_rgb)
+                preds = {
+                    name: torch.where(hole.to(ids.device), own.to(ids), ids)
+                    for name, ids in preds.items()
+                }
         for name, ids in preds.items():
             ids = lut[torch.where(ids < 0, torch.full_like(ids, len(lut) - 1), ids)]
             out[name][i] = ids.numpy().astype(np.int16)
