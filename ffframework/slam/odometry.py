@@ -56,6 +56,7 @@ __all__ = [
     "downscale_rgbd",
     "warp_colour",
     "open3d_intrinsics",
+    "nearest_rigid",
 ]
 
 REFERENCES = ("model", "keyframe")
@@ -185,6 +186,39 @@ def warp_colour(
     agree = (seen > 0) & ((seen - z).abs() < tolerance * z)
     valid = ((dst_depth.reshape(-1) > 0) & inside & (z > 0) & agree).reshape(hd, wd)
     return torch.where(valid[..., None], colour, torch.zeros_like(colour)), valid
+
+
+def nearest_rigid(pose: Tensor) -> Tensor:
+    """The rigid transform nearest ``pose``: its rotation block projected onto SO(3).
+
+    Open3D's odometry composes its Gauss-Newton increments onto the start it is
+    given, so whatever non-rigidity the start has survives into the result. A
+    frame-to-keyframe tracker makes its start from the keyframe's pose
+    (``T_ref^-1 @ T_pred``, the inverse by transposition, exact only for a rotation)
+    and returns ``T_ref @ T``: with a keyframe rotation ``R`` that is off SO(3) by ``E``
+    each frame is multiplied by ``R R^T = I + 2 sym(E)``, and the next keyframe, taken
+    from those frames, carries about 17 times the error of the last (8 frames apart).
+    From float32 rounding (1e-7) that reaches a 6 % scaled "rotation" within five
+    keyframes, the points of the frame no longer fit the keyframe's and Open3D's
+    system turns singular. Projecting every pose in and out keeps the error at the
+    rounding level.
+
+    Args:
+        pose: ``(4, 4)`` transform whose rotation block is close to a rotation.
+
+    Returns:
+        ``(4, 4)`` float64: the polar factor of the rotation block (the rotation nearest
+        it in the Frobenius norm, via SVD), the same translation, ``[0, 0, 0, 1]`` last row.
+    """
+    pose = pose.to(torch.float64)
+    u, _, vh = torch.linalg.svd(pose[:3, :3])
+    # a reflection (det -1) is no rotation: flip the axis of the smallest singular value
+    d = torch.ones(3, dtype=pose.dtype, device=pose.device)
+    d[2] = torch.sign(torch.linalg.det(u @ vh))
+    out = torch.eye(4, dtype=pose.dtype, device=pose.device)
+    out[:3, :3] = u @ torch.diag(d) @ vh
+    out[:3, 3] = pose[:3, 3]
+    return out
 
 
 def _open3d_message(exc: BaseException) -> str:
@@ -412,7 +446,10 @@ class RgbdOdometryTracker(FrozenMapTracker):
             )
         # Open3D: source = current frame, target = reference, T maps source-camera points
         # into the target camera, i.e. T = T_ref^-1 @ T_cur
-        start = geometry.invert_pose(ref_pose.to(torch.float64)) @ init.to(torch.float64)
+        # both ends are made rigid first: Open3D keeps the start's non-rigidity, and a
+        # non-rigid reference pose is inverted wrongly by transposition (nearest_rigid)
+        ref_pose = nearest_rigid(ref_pose)
+        start = geometry.invert_pose(ref_pose) @ nearest_rigid(init)
         depth_max = self.depth_max if self.depth_max is not None else float(state.far)
         levels = self.levels(int(depth.shape[1]))
         n_iter = sum(levels)
@@ -436,7 +473,8 @@ class RgbdOdometryTracker(FrozenMapTracker):
         rmse, fitness = float(result.inlier_rmse), float(result.fitness)
         if not bool(torch.isfinite(rel).all()) or not math.isfinite(rmse):
             return fail("non-finite odometry result", rmse, n_iter)
-        pose = (ref_pose.to(torch.float64) @ rel).to(torch.float32)
+        # a rigid pose out, so the next frames and keyframes start from one
+        pose = nearest_rigid(ref_pose @ rel).to(torch.float32)
         if fitness < self.min_fitness:
             return fail(
                 f"odometry lost: {fitness:.3f} of the pixels are inliers "

@@ -14,7 +14,7 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F  # noqa: N812
-from conftest import RoomScene, look_pose, room_frame
+from room_scene import RoomScene, look_pose, room_frame
 from torch import nn
 
 from ffframework import geometry
@@ -24,6 +24,7 @@ from ffframework.slam.odometry import (
     HybridTracker,
     RgbdOdometryTracker,
     downscale_rgbd,
+    nearest_rigid,
     warp_colour,
 )
 from ffframework.slam.specs import HybridTrackerConfig, RgbdOdometryTrackerConfig
@@ -244,6 +245,71 @@ def test_a_view_without_overlap_is_a_failure(office):
     assert res.diverged and "pixels with depth" in res.message
 
 
+def _rigidity_error(pose: torch.Tensor) -> float:
+    """Largest entry of ``R^T R - I`` of a pose's rotation block (0 for a rotation)."""
+    rot = pose.to(torch.float64)[:3, :3]
+    return float((rot.T @ rot - torch.eye(3, dtype=rot.dtype)).abs().max())
+
+
+def test_frame_to_keyframe_tracking_keeps_the_poses_rigid():
+    # each tracked pose becomes the next keyframe, as in a run whose keyframes are the
+    # tracked frames: a reference rotation off SO(3) used to be inverted by
+    # transposition and the result composed onto it, so the float32 rounding of each
+    # pose grew about threefold per frame (8.6e-3 after 12 frames, measured), until on
+    # the demo scene the frames stopped fitting their keyframes and Open3D's system
+    # turned singular
+    st = SlamState(
+        RoomScene(),
+        registry.build_by_name("renderer", "latent", {}, feature_dim=0, latent_dim=0),
+        near=0.1,
+        far=6.0,
+    )
+    tracker = RgbdOdometryTracker(constant_velocity=False)
+    f0 = room_frame(0, look_pose(0.0, 0.0, 0.0))
+    st.set_pose(0, f0.pose_gt.float(), f0.timestamp)
+    st.add_keyframe(f0, f0.pose_gt.float(), None)
+    for i in range(1, 13):
+        frame = room_frame(i, look_pose(0.02 * i, 0.0, 0.01 * i, yaw_deg=1.0 * i))
+        res = tracker.track(frame, st)
+        assert not res.diverged, f"frame {i}: {res.message}"
+        # float32 rounding: a few 1e-8 (measured)
+        assert _rigidity_error(res.pose) < 1e-6, (i, _rigidity_error(res.pose))
+        st.set_pose(i, res.pose, frame.timestamp)
+        st.add_keyframe(frame, res.pose, None)
+
+
+def test_a_non_rigid_keyframe_pose_gives_a_rigid_result():
+    st = SlamState(
+        RoomScene(),
+        registry.build_by_name("renderer", "latent", {}, feature_dim=0, latent_dim=0),
+        near=0.1,
+        far=6.0,
+    )
+    f0 = room_frame(0, look_pose(0.0, 0.0, 0.0))
+    bent = f0.pose_gt.float().clone()
+    bent[:3, :3] *= 1.001  # a rotation block 0.1 % too long, as drift leaves it
+    st.set_pose(0, bent, f0.timestamp)
+    st.add_keyframe(f0, bent, None)
+    frame = room_frame(1, look_pose(0.02, 0.0, 0.0))
+    res = RgbdOdometryTracker().track(frame, st)
+    assert not res.diverged, res.message
+    assert _rigidity_error(res.pose) < 1e-6, _rigidity_error(res.pose)
+
+
+def test_nearest_rigid_projects_onto_rotations():
+    pose = geometry.se3_exp(torch.tensor([0.3, -0.2, 1.0, 0.4, -0.7, 0.2], dtype=torch.float64))
+    assert torch.allclose(nearest_rigid(pose), pose, atol=1e-12)
+    bent = pose.clone()
+    bent[:3, :3] = bent[:3, :3] @ torch.diag(torch.tensor([1.01, 0.99, 1.0], dtype=bent.dtype))
+    fixed = nearest_rigid(bent)
+    assert _rigidity_error(fixed) < 1e-12 and torch.linalg.det(fixed[:3, :3]) > 0
+    assert torch.allclose(fixed, pose, atol=1e-3)  # the nearest rotation is the original
+    assert torch.equal(fixed[:3, 3], pose[:3, 3])
+    mirrored = pose.clone()
+    mirrored[:3, 0] *= -1  # a reflection is made a rotation, never kept
+    assert torch.linalg.det(nearest_rigid(mirrored)[:3, :3]) > 0
+
+
 @pytest.mark.parametrize(
     ("kw", "msg"),
     [
@@ -288,7 +354,7 @@ def test_hybrid_reports_the_odometry_failure(office):
 
 @pytest.mark.parametrize("tracker", ["imap", "rgbd_odometry", "hybrid"])
 def test_the_bench_fast_preset_composes_with_every_tracker(tracker):
-    from ffframework.slam.bench import CPU_OVERRIDES, _compose, fast_overrides
+    from ffframework.bench.slam import CPU_OVERRIDES, _compose, fast_overrides
 
     cfg = _compose([*CPU_OVERRIDES, f"tracker={tracker}", *fast_overrides(tracker)])
     assert cfg.scene.hidden_dim == 64
