@@ -11,7 +11,7 @@ defaults:
   - encoder: off_axis
   - scene: imap_mlp
   - renderer: latent
-  - tracker: imap
+  - tracker: rgbd_odometry
   - keyframe: imap
   - viz: rerun_save
   - _self_

@@ -164,7 +164,7 @@ class SegmentationConfig:
     band: float | None = None
     hole_stride: int = 4
     anchors: AnchorSource = AnchorSource.rendered
-    holes: HoleReadout = HoleReadout.map
+    holes: HoleReadout = HoleReadout.front_end
 
 
 @dataclass

@@ -42,8 +42,8 @@ class MapperConfig:
         backup_every: Steps between copies of the parameters used to undo a corrupting step.
     """
 
-    iterations: int = 10
-    bootstrap_iterations: int = 300
+    iterations: int = 3
+    bootstrap_iterations: int = 100
     rays_per_frame: int = 200
     feature_rays_per_frame: int = 100
     window: int = 5

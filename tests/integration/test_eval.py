@@ -302,6 +302,7 @@ def test_score_run_scores_a_finished_run_for_its_metrics(tmp_path):
             "scene.hidden_dim=32",
             "renderer.n_coarse=8",
             "renderer.n_fine=4",
+            "tracker=imap",
             "tracker.iterations=3",
             "mapper.bootstrap_iterations=20",
             "mapper.iterations=2",

@@ -46,6 +46,7 @@ def run_dir(tmp_path_factory):
                 "dataset=synthetic",
                 f"dataset.path={scene}",
                 *TINY_MAP,
+                "tracker=imap",
                 "tracker.iterations=3",
                 "tracker.n_pixels=64",
                 "mapper.bootstrap_iterations=30",

@@ -20,6 +20,7 @@ SMALL = [
     "scene.hidden_dim=32",
     "renderer.n_coarse=8",
     "renderer.n_fine=4",
+    "tracker=imap",
     "tracker.iterations=6",
     "tracker.n_pixels=200",
     "mapper.bootstrap_iterations=20",

@@ -39,6 +39,7 @@ TINY = [
     "renderer.sampling=depth_guided",
     "renderer.n_coarse=16",
     "renderer.n_fine=8",
+    "tracker=imap",
     "tracker.iterations=20",
     "tracker.n_pixels=300",
     "tracker.lr=0.01",
@@ -272,7 +273,7 @@ def test_cli_cfg_job_prints_the_composed_config(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     for text in (
         "mode: realtime",
-        "_target_: ffframework.slam.tracker.ImapTracker",
+        "_target_: ffframework.slam.odometry.RgbdOdometryTracker",  # the default tracker
         "mapper:",
         "bootstrap_iterations",
     ):

@@ -41,6 +41,7 @@ TINY = [
     "dataset.generator.supersample=1",
     "dataset.generator.instances=1",
     *TINY_MAP,
+    "tracker=imap",
     "tracker.iterations=1",
     "tracker.n_pixels=64",
     # what is on disk is under test, not tracking: no frame may count as lost

@@ -68,6 +68,7 @@ def test_click_in_browser_reaches_running_system(scene: Path, tmp_path: Path):
         "scene.hidden_dim=64",
         "renderer.n_coarse=12",
         "renderer.n_fine=6",
+        "tracker=imap",
         "tracker.iterations=8",
         f"hydra.run.dir={out}",
     ]

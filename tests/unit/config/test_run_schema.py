@@ -127,7 +127,8 @@ def test_each_schema_default_is_what_the_composed_run_config_holds(run_cfg):
 
 def test_the_mapper_defaults_are_the_runs():
     cfg = MapperConfig()
-    assert cfg.bootstrap_iterations == 300 and cfg.feature_weight == 10.0
+    # the measured demo defaults (docs/benchmarks.md: fast tracker, short mapping rounds)
+    assert cfg.iterations == 3 and cfg.bootstrap_iterations == 100 and cfg.feature_weight == 10.0
 
 
 def test_mapper_config_is_reexported_by_the_mapper():

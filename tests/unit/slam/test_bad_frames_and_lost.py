@@ -37,6 +37,7 @@ TINY = [
     "renderer.n_coarse=12",
     "renderer.n_fine=6",
     "renderer.sampling=depth_guided",
+    "tracker=imap",
     "tracker.iterations=10",
     "tracker.n_pixels=150",
     "keyframe=every_n",
