@@ -28,6 +28,7 @@ from typing import Any
 from omegaconf import MISSING
 
 from ffframework.slam.mapper_config import MapperConfig
+from ffframework.slam.system_config import SYSTEM_DEFAULTS
 
 __all__ = [
     "CheckpointConfig",
@@ -270,8 +271,8 @@ class RunConfig:
     tracker: Any = MISSING
     keyframe: Any = MISSING
     viz: Any = MISSING
-    mode: RunMode = RunMode.lockstep
-    features: bool = True
+    mode: RunMode = RunMode(SYSTEM_DEFAULTS.mode)
+    features: bool = SYSTEM_DEFAULTS.features
     latent_dim: int | None = None
     clicks: Any = "dataset"
     ui: UiChoice | None = UiChoice.none
@@ -281,10 +282,10 @@ class RunConfig:
     max_frames: int | None = None
     threads: int | None = None
     progress: bool = True
-    init_pose: InitPose = InitPose.identity
-    map_every: int = 1
-    near: float = 0.1
-    far: float = 6.0
+    init_pose: InitPose = InitPose(SYSTEM_DEFAULTS.init_pose)
+    map_every: int = SYSTEM_DEFAULTS.map_every
+    near: float = SYSTEM_DEFAULTS.near
+    far: float = SYSTEM_DEFAULTS.far
     mapper: MapperConfig = field(default_factory=MapperConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)

@@ -56,7 +56,9 @@ from ffframework.slam.hooks import FrameHook
 from ffframework.slam.mapper import Mapper, MapperConfig
 from ffframework.slam.options import config_value, plain
 from ffframework.slam.relocalise import relocalisation_priors, relocalise
+from ffframework.slam.specs import FrozenMapTrackerConfig as TRACKER_DEFAULTS
 from ffframework.slam.state import ClickRecord, Keyframe, SlamState, sanitise_frame
+from ffframework.slam.system_config import SYSTEM_DEFAULTS as D
 
 __all__ = ["OnlineSystem", "FrameHook", "config_value", "ClassLimitError", "build_system"]
 
@@ -80,10 +82,11 @@ class OnlineSystem:
 
     def __init__(self, cfg: Any, device: str | torch.device | None = None) -> None:
         self.cfg = cfg
-        self.device = torch.device(device or config_value(cfg, "device", "cpu"))
-        self.seed = int(config_value(cfg, "seed", 0))
+        self.device = torch.device(device or config_value(cfg, "device", D.device))
+        self.seed = int(config_value(cfg, "seed", D.seed))
         self.features_enabled = (
-            bool(config_value(cfg, "features", True)) and config_value(cfg, "frontend") is not None
+            bool(config_value(cfg, "features", D.features))
+            and config_value(cfg, "frontend") is not None
         )
 
         self.frontend = None
@@ -98,8 +101,8 @@ class OnlineSystem:
         self.tracker = registry.build("tracker", cfg["tracker"])
         self.keyframe_policy = registry.build("keyframe", cfg["keyframe"])
 
-        near = float(config_value(cfg, "near", 0.1))
-        far = float(config_value(cfg, "far", 6.0))
+        near = float(config_value(cfg, "near", D.near))
+        far = float(config_value(cfg, "far", D.far))
         self.state = SlamState(self.scene, self.renderer, near, far, self.seed, self.device)
         mapper_cfg = plain(config_value(cfg, "mapper", {})) or {}
         self.mapper = Mapper(
@@ -110,16 +113,18 @@ class OnlineSystem:
             if self.frontend
             else (0, 0),
         )
-        self.init_pose = str(config_value(cfg, "init_pose", "identity"))
+        self.init_pose = str(config_value(cfg, "init_pose", D.init_pose))
         if self.init_pose not in ("identity", "gt"):
             raise ValueError(f"init_pose must be 'identity' or 'gt', got {self.init_pose!r}")
-        self.map_every = int(config_value(cfg, "map_every", 1))
+        self.map_every = int(config_value(cfg, "map_every", D.map_every))
         if self.map_every < 1:
             raise ValueError(f"map_every must be >= 1, got {self.map_every}")
         #: Consecutive tracking failures that make the system lost (``tracker.lost_after``).
-        self.lost_after = int(config_value(cfg, "tracker.lost_after", 3))
+        self.lost_after = int(config_value(cfg, "tracker.lost_after", TRACKER_DEFAULTS.lost_after))
         #: Keyframes tried per frame while lost (``tracker.relocalise_keyframes``).
-        self.relocalise_keyframes = int(config_value(cfg, "tracker.relocalise_keyframes", 3))
+        self.relocalise_keyframes = int(
+            config_value(cfg, "tracker.relocalise_keyframes", TRACKER_DEFAULTS.relocalise_keyframes)
+        )
         if self.lost_after < 1 or self.relocalise_keyframes < 0:
             raise ValueError(
                 "tracker.lost_after must be >= 1 and tracker.relocalise_keyframes >= 0, got "
@@ -146,7 +151,7 @@ class OnlineSystem:
         self.gt_poses: dict[int, Tensor] = {}
         self.next_frame = 0
         self.wall_s = 0.0
-        self.mode = str(config_value(cfg, "mode", "lockstep"))
+        self.mode = str(config_value(cfg, "mode", D.mode))
         self.last_loss = math.nan
         #: Clicks waiting for frames still to come, and the scene's class limit.
         self.click_queue = ClickQueue(self.state, self.scene)
@@ -555,7 +560,7 @@ def build_system(cfg: Any) -> OnlineSystem:
     """Seed, set the torch thread count (``threads``) and build the system of ``cfg``."""
     from ffframework.io.job import seed_everything
 
-    seed_everything(int(config_value(cfg, "seed", 0)))
+    seed_everything(int(config_value(cfg, "seed", D.seed)))
     threads = config_value(cfg, "threads")
     if threads:
         torch.set_num_threads(int(threads))
