@@ -25,3 +25,17 @@ def assert_labels_agree(a, b, min_fraction: float = 0.99) -> None:
     """Labels from two code paths agree on all but near ties (``min_fraction`` of positions)."""
     agree = label_agreement(a, b)
     assert agree >= min_fraction, f"labels agree on {agree:.4f} of positions (< {min_fraction})"
+
+
+def assert_pixels_match(a, b, min_fraction: float = 0.999) -> None:
+    """uint8 images from two code paths: within one level everywhere, identical nearly everywhere.
+
+    Each pixel is a float blend rounded to an integer; two paths of the same formula can
+    land on the two sides of a rounding boundary only where the value sits on it.
+    """
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape and a.dtype == b.dtype, (a.shape, a.dtype, b.shape, b.dtype)
+    diff = np.abs(a.astype(np.int16) - b.astype(np.int16))
+    assert diff.max(initial=0) <= 1, f"pixels differ by up to {diff.max()} levels"
+    same = float((diff == 0).mean()) if diff.size else 1.0
+    assert same >= min_fraction, f"only {same:.5f} of the values are identical (< {min_fraction})"

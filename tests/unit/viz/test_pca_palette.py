@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch
+from floats import assert_pixels_match
 
 from ffframework.interfaces import check_shape
 from ffframework.viz.palette import (
@@ -116,7 +117,7 @@ def test_blend_overlay_gives_each_caller_its_old_pixels():
     labels = np.broadcast_to(np.arange(-2, 22)[None, :], (256, 24)).copy()
     for alpha in (0.55, 0.3, 0.7):
         new = blend_overlay(rgb, labels, alpha, unlabelled=OVERLAY_UNLABELLED)
-        assert np.array_equal(new, _old_ui_blend(rgb, labels, alpha))
+        assert_pixels_match(new, _old_ui_blend(rgb, labels, alpha))
         new = blend_overlay(
             rgb,
             labels,
@@ -126,13 +127,13 @@ def test_blend_overlay_gives_each_caller_its_old_pixels():
             rounding="nearest",
             dtype=np.float64,
         )
-        assert np.array_equal(new, _old_report_blend(rgb, labels, 12, alpha))
-    assert np.array_equal(blend_overlay(rgb, labels, 0.5), _old_offline_blend(rgb, labels, 22))
+        assert_pixels_match(new, _old_report_blend(rgb, labels, 12, alpha))
+    assert_pixels_match(blend_overlay(rgb, labels, 0.5), _old_offline_blend(rgb, labels, 22))
     # the web UI renders labels smaller than the image: upsampled (nearest)
     small = rng.integers(-1, 5, (8, 6))
     image = rng.integers(0, 256, (32, 24, 3)).astype(np.uint8)
     new = blend_overlay(image, small, OVERLAY_ALPHA, unlabelled=OVERLAY_UNLABELLED)
-    assert np.array_equal(new, _old_ui_blend(image, small))
+    assert_pixels_match(new, _old_ui_blend(image, small))
     assert new.dtype == np.uint8 and new.shape == (32, 24, 3)
 
 
@@ -163,4 +164,4 @@ def test_evaluation_panels_keep_their_overlay_pixels(tmp_path):
     ids = rng.integers(-1, 6, (30, 40))  # 4 and 5: ignored / abstained with 4 classes
     path = overlay_panel(tmp_path / "p.png", rgb, {"gt": ids}, 4, ["a", "b", "c", "d"])
     tile = np.asarray(Image.open(path).convert("RGB"))[14 : 14 + 30, 40:80]
-    assert np.array_equal(tile, _old_report_blend(rgb, ids, 4))
+    assert_pixels_match(tile, _old_report_blend(rgb, ids, 4))
