@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ffframework.interfaces import Encoder, Renderer, SceneNetwork
+from ffframework.plugins.settings import config_value
 
 __all__ = [
     "Builder",
@@ -46,21 +47,13 @@ class MapModules:
     scene: SceneNetwork
 
 
-def _get(cfg: Any, key: str) -> Any:
-    node = cfg
-    for part in key.split("."):
-        if node is None:
-            return None
-        try:
-            node = node.get(part) if isinstance(node, Mapping) or hasattr(node, "get") else None
-        except Exception:  # noqa: BLE001 - missing keys of structured configs
-            return None
-    return node
-
-
 def latent_dim_of(cfg: Any) -> int:
     """``h``: ``cfg.latent_dim``, else ``cfg.scene.hidden_dim``, else 256."""
-    value = _get(cfg, "latent_dim") or _get(cfg, "scene.hidden_dim") or DEFAULT_LATENT_DIM
+    value = (
+        config_value(cfg, "latent_dim")
+        or config_value(cfg, "scene.hidden_dim")
+        or DEFAULT_LATENT_DIM
+    )
     if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
         raise ValueError(f"latent_dim must be a positive integer, got {value!r}")
     return int(value)

@@ -49,11 +49,11 @@ from torch import Tensor
 from ffframework import geometry
 from ffframework.frontends.sampling import (
     feature_cell_centres,
-    sample_features,
     valid_cell_mask,
 )
 from ffframework.interfaces import Intrinsics, SceneNetwork
 from ffframework.labels.heads import nearest_anchor
+from ffframework.labels.segment import click_front_end_feature
 from ffframework.renderers.readout import eval_mode
 
 __all__ = [
@@ -276,11 +276,10 @@ def click_features(state: Any) -> tuple[Tensor | None, Tensor | None]:
     """
     feats, classes = [], []
     for click, kf in state.active_clicks():
-        if kf.features is None:
-            continue
-        uv = torch.tensor([[float(click.u), float(click.v)]], device=kf.features.device)
-        feats.append(sample_features(kf.features.float(), uv, kf.hw)[0])
-        classes.append(int(click.class_id))
+        feat = click_front_end_feature(click, kf)
+        if feat is not None:
+            feats.append(feat)
+            classes.append(int(click.class_id))
     if not feats:
         return None, None
     return torch.stack(feats), torch.tensor(classes, dtype=torch.long)

@@ -11,21 +11,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from ffframework.plugins.settings import config_value, plain
+
 __all__ = ["option", "plain", "as_list", "absolute_path"]
 
 
 def option(cfg: Any, key: str, default: Any = None) -> Any:
     """``cfg.key`` (dotted, e.g. ``"eval.part"``), or ``default`` when missing or None."""
-    from ffframework.slam.system import config_value
-
     return config_value(cfg, key, default)
-
-
-def plain(x: Any) -> Any:
-    """``x`` with OmegaConf containers made plain dicts and lists (interpolations resolved)."""
-    from omegaconf import DictConfig, ListConfig, OmegaConf
-
-    return OmegaConf.to_container(x, resolve=True) if isinstance(x, DictConfig | ListConfig) else x
 
 
 def as_list(x: Any) -> list:

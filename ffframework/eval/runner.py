@@ -118,11 +118,15 @@ class _MapSnapshot:
     class_names: list[str]
 
 
-def _snapshot(system: Any, heads: Mapping[str, Any], anchors: str = "rendered") -> _MapSnapshot:
+def _snapshot(
+    system: Any, heads: Mapping[str, Any], readout: Mapping[str, Any] | None = None
+) -> _MapSnapshot:
     """Freeze the current map and fit ``heads`` on the current clicks.
 
-    ``anchors``: the clicks' feature source (:func:`ffframework.labels.segment.render_clicks`).
+    ``readout["anchors"]`` (:func:`readout_settings`) is the clicks' feature source
+    (:func:`ffframework.labels.segment.render_clicks`; default ``rendered``).
     """
+    anchors = str((readout or {}).get("anchors", "rendered"))
     for head in heads.values():
         refit_head(head, system.state, anchors)
     scene, renderer, _ = system.state.snapshot_map()
@@ -181,6 +185,7 @@ def _readout(
     """
     state = system.state
     view = dict(readout or {})
+    view.pop("anchors", None)  # used when the heads were fitted (_snapshot)
     fill = _hole_filler(system) if view.pop("holes", "map") == "front_end" else None
     lut = torch.tensor(
         [frames.classes.index(c) if c in frames.classes else -1 for c in snap.class_names] + [-1],
@@ -249,9 +254,8 @@ def readout_heads(
     Returns:
         head name -> frame -> ``(H, W)`` int16 class ids of ``frames.classes`` (-1: none).
     """
-    view = dict(readout or {})
-    anchors = str(view.pop("anchors", "rendered"))
-    return _readout(system, _snapshot(system, heads, anchors), frames, intrinsics, chunk, view)
+    snap = _snapshot(system, heads, readout)
+    return _readout(system, snap, frames, intrinsics, chunk, readout)
 
 
 def run_fused(
@@ -301,17 +305,14 @@ def run_fused(
     k = int(system.renderer.feature_dim)
     head_objs = {n: build_head(n, k) for n in heads}
     snaps = {label: int(at) for label, at in (snapshot_before or {}).items()}
+    readout = readout_settings(cfg)
     snapshots: dict[str, _MapSnapshot] = {}
     rejected: list[str] = []
     n = len(dataset)
     for i in range(n):
         for label, at in snaps.items():
             if at == i and label not in snapshots:
-                snapshots[label] = _snapshot(
-                    system,
-                    {m: build_head(m, k) for m in heads},
-                    str(readout_settings(cfg).get("anchors", "rendered")),
-                )
+                snapshots[label] = _snapshot(system, {m: build_head(m, k) for m in heads}, readout)
         for c in schedule.due(i):
             try:
                 system.add_click(c.frame, c.u, c.v, c.cls)
@@ -325,11 +326,9 @@ def run_fused(
             progress(i + 1, n)
     run_s = time.perf_counter() - t0
     t1 = time.perf_counter()
-    readout = readout_settings(cfg)
     preds = readout_heads(system, head_objs, frames, dataset.intrinsics, chunk, readout)
-    view = {k2: v for k2, v in readout.items() if k2 != "anchors"}
     snap_preds = {
-        label: _readout(system, sn, frames, dataset.intrinsics, chunk, view)
+        label: _readout(system, sn, frames, dataset.intrinsics, chunk, readout)
         for label, sn in snapshots.items()
     }
     read_s = time.perf_counter() - t1

@@ -39,6 +39,7 @@ from ffframework.renderers.readout import READOUT_MODES, readout_view
 
 __all__ = [
     "ANCHOR_SOURCES",
+    "click_front_end_feature",
     "render_clicks",
     "refit_head",
     "classify_view",
@@ -106,16 +107,25 @@ def render_clicks(
     return out, labels
 
 
+def click_front_end_feature(click: Any, keyframe: Any) -> Tensor | None:
+    """``(k,)`` front-end feature of ``keyframe`` at the click (bilinear), None without features."""
+    if keyframe.features is None:
+        return None
+    uv = torch.tensor([[float(click.u), float(click.v)]], device=keyframe.features.device)
+    return sample_features(keyframe.features.float(), uv, keyframe.hw)[0]
+
+
 def _front_end_anchors(
     out: RenderOutput, clicks: list[Any], hint: Tensor, only_without_depth: bool
 ) -> RenderOutput:
     """``out`` with the clicks' features taken from their keyframes' feature maps."""
     feats = out.feature.clone()
     for j, (click, kf) in enumerate(clicks):
-        if kf.features is None or (only_without_depth and float(hint[j]) > 0):
+        if only_without_depth and float(hint[j]) > 0:
             continue
-        uv = torch.tensor([[float(click.u), float(click.v)]], device=kf.features.device)
-        feats[j] = sample_features(kf.features.float(), uv, kf.hw)[0].to(feats)
+        feat = click_front_end_feature(click, kf)
+        if feat is not None:
+            feats[j] = feat.to(feats)
     return dataclasses.replace(out, feature=feats)
 
 

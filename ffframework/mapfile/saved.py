@@ -29,17 +29,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ffframework.assembly import build_map
+from ffframework.assembly import build_map, latent_dim_of
 from ffframework.interfaces import Intrinsics, Renderer, SceneNetwork
-
-
-def _cfg_get(cfg: Any, key: str, default: Any = None) -> Any:
-    node = cfg
-    for part in key.split("."):
-        if node is None or not hasattr(node, "get"):
-            return default
-        node = node.get(part, None)
-    return default if node is None else node
+from ffframework.plugins.settings import config_value
+from ffframework.slam.system_config import SYSTEM_DEFAULTS
 
 
 @dataclass
@@ -244,16 +237,19 @@ def build_modules(
     from ffframework.plugins import registry
 
     for group in MAP_GROUPS:
-        if _cfg_get(cfg, group) is None:
+        if config_value(cfg, group) is None:
             raise ValueError(
                 f"the map's config has no {group!r} section; it was not written by `ffusion run`"
             )
     parts = {g: resolve_component(g, cfg[g]) for g in MAP_GROUPS}
     for group, (name, settings) in parts.items():  # all settings first, then derived values
         registry.check_config_fields(registry.get(group, name).spec.config, settings, group)
-    latent_dim = _cfg_get(cfg, "latent_dim") or parts["scene"][1].get("hidden_dim") or 256
-    if not isinstance(latent_dim, int) or isinstance(latent_dim, bool) or latent_dim <= 0:
-        raise ValueError(f"the map's latent_dim must be a positive integer, got {latent_dim!r}")
+    try:  # h as the system derived it: latent_dim, else the scene's hidden_dim
+        latent_dim = latent_dim_of(
+            {"latent_dim": config_value(cfg, "latent_dim"), "scene": parts["scene"][1]}
+        )
+    except ValueError as exc:
+        raise ValueError(f"the map's {exc}") from None
 
     def from_data(group: str, part: tuple[str, dict[str, Any]], kwargs: dict[str, Any]) -> Any:
         if group == "scene" and int(kwargs["feature_dim"]) != int(scene_feature_dim):
@@ -371,8 +367,8 @@ def load_saved_map(path: str | os.PathLike[str], device: str | torch.device = "c
         cfg=cfg,
         scene=scene,
         renderer=renderer,
-        near=float(_cfg_get(cfg, "near", 0.1)),
-        far=float(_cfg_get(cfg, "far", 6.0)),
+        near=float(config_value(cfg, "near", SYSTEM_DEFAULTS.near)),
+        far=float(config_value(cfg, "far", SYSTEM_DEFAULTS.far)),
         keyframes=kfs,
         poses=poses,
         class_names=[str(n) for n in data.get("class_names", [])],

@@ -24,26 +24,19 @@ from ffframework.mapfile.format import (
     save_map,
     strip_secrets,
 )
+from ffframework.plugins.settings import plain
 from ffframework.slam.system import OnlineSystem
 
 __all__ = ["resume_system", "save_system", "system_payload"]
 
 
-def _plain(cfg: Any) -> Any:
-    from omegaconf import DictConfig, ListConfig
-
-    if isinstance(cfg, DictConfig | ListConfig):
-        return OmegaConf.to_container(cfg, resolve=True)
-    return cfg
-
-
 def system_payload(system: OnlineSystem) -> dict[str, Any]:
     """Everything needed to continue: weights, keyframes, trajectory, clicks, config."""
     idx, ts, poses = system.state.trajectory()
-    plain = _plain(system.cfg)
-    plain = strip_secrets(plain) if isinstance(plain, Mapping) else {}
-    cfg_yaml = OmegaConf.to_yaml(OmegaConf.create(plain))
-    components = components_payload(plain, system.option_names)
+    cfg = plain(system.cfg)
+    cfg = strip_secrets(cfg) if isinstance(cfg, Mapping) else {}
+    cfg_yaml = OmegaConf.to_yaml(OmegaConf.create(cfg))
+    components = components_payload(cfg, system.option_names)
     with system.state.map_lock:
         scene_sd = {k: v.detach().cpu().clone() for k, v in system.scene.state_dict().items()}
         renderer_sd = {k: v.detach().cpu().clone() for k, v in system.renderer.state_dict().items()}

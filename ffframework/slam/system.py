@@ -49,12 +49,12 @@ from torch import Tensor
 from ffframework.assembly import build_map
 from ffframework.interfaces import Frame, TrackResult, Visualizer
 from ffframework.plugins import registry
+from ffframework.plugins.settings import config_value, plain
 from ffframework.slam import hooks as frame_hooks
 from ffframework.slam import report
 from ffframework.slam.clicks import ClassLimitError, ClickQueue, PendingClick
 from ffframework.slam.hooks import FrameHook
 from ffframework.slam.mapper import Mapper, MapperConfig
-from ffframework.slam.options import config_value, plain
 from ffframework.slam.relocalise import relocalisation_priors, relocalise
 from ffframework.slam.specs import FrozenMapTrackerConfig as TRACKER_DEFAULTS
 from ffframework.slam.state import ClickRecord, Keyframe, SlamState, sanitise_frame
