@@ -15,6 +15,7 @@ defaults:
   - keyframe: imap
   - viz: rerun_save
   - _self_
+  - preset: null     # preset=paper: the paper's configuration (conf/preset/paper.yaml)
 
 # Sized for a 2-core CPU (docs/slam.md). The paper's network on a GPU:
 #   scene.hidden_dim=256 renderer.n_coarse=32 renderer.n_fine=12 renderer.sampling=hierarchical

@@ -12,10 +12,11 @@ takes only the tracker settings an option has, :data:`FAST_TRACKER_OVERRIDES`):
   frames that were not keyframes (:func:`ffframework.eval.fidelity.run_fidelity`).
   Targets: ATE <= 2 cm, <= 0.5 s per frame.
 * ``realtime`` at 640x480 with ``efficientnet_lite0`` features, frames arriving at the
-  recorded 30 Hz: with the default configuration, and with the faster
-  :data:`FAST_OVERRIDES` preset (smaller network, fewer samples and iterations), with
-  features on and off. Tracking and mapping rates (1 / mean time per call), dropped
-  frames. Targets: tracking >= 15 Hz, mapping >= 2 Hz, ATE <= 3 cm.
+  recorded 30 Hz, on the same sequences: with the default configuration, and (on the
+  first sequence only, to bound the time) with the faster :data:`FAST_OVERRIDES` preset
+  (smaller network, fewer samples and iterations), with features on and off. Tracking
+  and mapping rates (1 / mean time per call), mapping rounds, dropped frames. Targets:
+  tracking >= 15 Hz, mapping >= 2 Hz, ATE <= 3 cm.
 
 ``--seconds S`` plays each realtime sequence forwards and backwards for ``S`` seconds
 of sensor time (:class:`PingPong`) for steadier rates; the turn at each end is an
@@ -215,6 +216,7 @@ def run_case(
         "ate_rmse_cm": 100 * m["ate_rmse_m"] if "ate_rmse_m" in m else None,
         "tracking_hz": m["tracking_hz"],
         "mapping_hz": m["mapping_hz"],
+        "mapping_rounds": m.get("mapping_rounds"),
         "track_ms": 1000 * _mean(timings["track"]),
         "map_round_ms": 1000 * _mean(timings["map"]),
         "features_ms": m["features_ms"],
@@ -266,6 +268,7 @@ def _body(records: list[dict[str, Any]], info: dict[str, Any], note: str) -> str
         "ate_rmse_cm",
         "tracking_hz",
         "mapping_hz",
+        "mapping_rounds",
         "ms_per_frame",
         "track_ms",
         "map_round_ms",
@@ -398,8 +401,7 @@ def main(argv: Sequence[str]) -> int:
     if not sequences or set(sequences) - set(SEQUENCES):
         print(f"ffusion bench slam: --sequences takes names of {', '.join(SEQUENCES)}")
         return 2
-    needed = sequences if ns.skip_realtime else [*sequences, next(iter(SEQUENCES))]
-    missing = sorted({s for s in needed if not (data / s).is_dir()})
+    missing = sorted({s for s in sequences if not (data / s).is_dir()})
     if missing:
         print(
             f"ffusion bench slam: sequences {missing} not found under {data} "
@@ -440,23 +442,25 @@ def main(argv: Sequence[str]) -> int:
                 ]
                 record(run_case(f"lockstep, {tracker}", ov, ns.frames, False))
     if not ns.skip_realtime:
-        for tracker in trackers:
-            fast = fast_overrides(tracker)
-            for name, extra in (
-                ("realtime", []),
-                ("realtime, fast", fast),
-                ("realtime, fast, features off", [*fast, "features=false"]),
-            ):
-                first = next(iter(SEQUENCES))
-                ov = [
-                    *base,
-                    *SEQUENCES[first],
-                    f"dataset.path={data / first}",
-                    "mode=realtime",
-                    f"tracker={tracker}",
-                    *extra,
-                ]
-                record(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
+        for seq in sequences:
+            for tracker in trackers:
+                fast = fast_overrides(tracker)
+                variants: list[tuple[str, list[str]]] = [("realtime", [])]
+                if seq == sequences[0]:  # the presets on the first sequence only (time)
+                    variants += [
+                        ("realtime, fast", fast),
+                        ("realtime, fast, features off", [*fast, "features=false"]),
+                    ]
+                for name, extra in variants:
+                    ov = [
+                        *base,
+                        *SEQUENCES[seq],
+                        f"dataset.path={data / seq}",
+                        "mode=realtime",
+                        f"tracker={tracker}",
+                        *extra,
+                    ]
+                    record(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
     info["load_average_after"] = _load()
     write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
     if not ns.no_docs:

@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "ATE and real-time rates of the online loop on real sequences",
     ),
     "viz": ("ffframework.bench.viz", "per-frame cost of rerun logging (light items, renders, map)"),
+    "readout": ("ffframework.bench.readout", "seconds to segment one 640x480 view, per readout"),
 }
 
 

@@ -139,10 +139,13 @@ class SegmentationConfig:
         fraction: Share of labelled frames scored (the paper annotated ~5%).
         min_frames: Score at least this many frames.
         readout: How a view is read out of the map: ``full`` (every pixel with the
-            renderer's samples) or ``fast`` (a few samples in a band around the measured
-            depth, pixels without depth from a coarser grid; the cosine heads classify in
-            latent space): :func:`ffframework.labels.segment.classify_view`.
-        band_samples: ``fast``: samples per ray in the band around the depth.
+            renderer's samples, the paper's) or ``fast`` (a few samples in a band around
+            the measured depth, pixels without depth from a coarser grid; the cosine heads
+            classify in latent space): :func:`ffframework.labels.segment.classify_view`.
+            ``fast`` with one sample is the measured default (docs/results.md, "The
+            readout": the same mIoU within noise, 20-70x cheaper).
+        band_samples: ``fast``: samples per ray in the band around the depth (1: the
+            field at the measured surface).
         band: ``fast``: half-width of the band, metres (null: the renderer's ``depth_band``).
         hole_stride: ``fast``: pixels without depth come from a grid this much coarser.
         anchors: Where the clicks' feature vectors come from: ``rendered`` (the map's
@@ -160,8 +163,8 @@ class SegmentationConfig:
     knn: bool = True
     fraction: float = 0.05
     min_frames: int = 3
-    readout: ReadoutMode = ReadoutMode.full
-    band_samples: int = 4
+    readout: ReadoutMode = ReadoutMode.fast
+    band_samples: int = 1
     band: float | None = None
     hole_stride: int = 4
     anchors: AnchorSource = AnchorSource.rendered
@@ -252,6 +255,10 @@ class RunConfig:
         progress: Rich progress bar.
         init_pose: Pose of the first frame: ``identity`` | ``gt``.
         map_every: Lockstep: a mapping round every n-th frame (keyframes always).
+        features_every: The front-end runs on a mapping round's current frame (one that
+            is not a keyframe) only when its index is a multiple of n; other rounds
+            supervise that frame's depth alone. Keyframes always get features (the
+            paper runs the front-end at about 2 Hz, mapping every frame needs it less).
         near: Near rendering bound, metres.
         far: Far rendering bound, metres.
         mapper: Mapping settings.
@@ -284,6 +291,7 @@ class RunConfig:
     progress: bool = True
     init_pose: InitPose = InitPose(SYSTEM_DEFAULTS.init_pose)
     map_every: int = SYSTEM_DEFAULTS.map_every
+    features_every: int = SYSTEM_DEFAULTS.features_every
     near: float = SYSTEM_DEFAULTS.near
     far: float = SYSTEM_DEFAULTS.far
     mapper: MapperConfig = field(default_factory=MapperConfig)

@@ -4,7 +4,8 @@
 per front-end (``eval.frontends``, default the config's own), ``fused`` read out by
 every label head of ``eval.heads``. How each method runs is in
 :mod:`ffframework.eval.runner`; this module decides which runs are made and names
-them (``fused[efficientnet_lite0]/feature_nn``, ``feature_knn_2d[...]``, ``ilabel``).
+them (``fused[efficientnet_lite0]/feature_nn``, ``feature_knn_2d[...]``, ``ilabel``,
+``no_features``).
 """
 
 from __future__ import annotations
@@ -33,11 +34,15 @@ __all__ = [
 DEFAULT_HEAD = "feature_nn"
 
 #: The methods ``eval.methods`` may name, in the order they are run.
-METHODS = ("fused", "feature_knn_2d", "ilabel")
+METHODS = ("fused", "feature_knn_2d", "ilabel", "no_features")
 
 #: Config keys merged into the system for ``ilabel`` unless ``eval.ilabel_overrides`` says
 #: otherwise: no features, a colour head (geometry + colour, photometric loss).
 ILABEL_OVERRIDES = {"features": False, "scene": {"colour": True}}
+
+#: Config keys merged into the system for ``no_features``: the same field without the
+#: front-end's features and without colour (geometry and the clicks' semantics alone).
+NO_FEATURES_OVERRIDES = {"features": False}
 
 
 def method_name(kind: str, frontend: str | None = None, head: str | None = None) -> str:
@@ -182,4 +187,19 @@ def run_methods(
             chunk=chunk,
         )
         runs["ilabel"] = il["semantic_mlp"]
+    if "no_features" in methods:
+        log(f"[eval] scene {scene}: no_features (features off, colour off)")
+        nf, _ = run_fused(
+            cfg,
+            dataset,
+            clicks.clicks,
+            frames,
+            ["semantic_mlp"],
+            frontend=None,
+            overrides=NO_FEATURES_OVERRIDES,
+            schedule_at=clicks.schedule_at,
+            snapshot_before=clicks.snapshot_before,
+            chunk=chunk,
+        )
+        runs["no_features"] = nf["semantic_mlp"]
     return runs

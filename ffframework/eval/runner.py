@@ -31,6 +31,7 @@ from ffframework.labels.baselines import FeatureKNN2D
 from ffframework.labels.clicks import ClickSchedule, ClickWarning
 from ffframework.labels.segment import classify_view, refit_head
 from ffframework.plugins import registry
+from ffframework.renderers.readout import measured_mask
 
 __all__ = [
     "MethodRun",
@@ -207,6 +208,8 @@ def _readout(
             if (intrinsics.height, intrinsics.width) == (h, w)
             else intrinsics.scaled(w, h)
         )
+        depth = frames.depth[i]
+        fill_here = fill is not None and depth is not None
         preds = classify_view(
             snap.heads,
             snap.scene,
@@ -215,12 +218,15 @@ def _readout(
             pose_of[i],
             state.near,
             state.far,
-            depth=frames.depth[i],
+            depth=depth,
             chunk=chunk,
+            # the front-end labels the holes below: the fast readout need not render them
+            skip_holes=fill_here and view.get("readout") == "fast",
             **view,
         )
-        if fill is not None and frames.depth[i] is not None:
-            hole = frames.depth[i] <= 0  # no measured surface: the map's rays see a guess
+        if fill_here:
+            # no measured surface within the bounds: the map's rays would only see a guess
+            hole = ~measured_mask(depth, state.near, state.far)
             if bool(hole.any()):
                 own = fill.predict(f_rgb)
                 preds = {

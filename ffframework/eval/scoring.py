@@ -201,7 +201,7 @@ def margins(table: Mapping[str, Mapping[str, Any]], methods: Sequence[str]) -> d
 
     Returns:
         ``{"<fused row> - <baseline row>": points}`` for the ``feature_knn_2d`` row of the
-        same front-end and ``ilabel``, where both means are defined.
+        same front-end, ``ilabel`` and ``no_features``, where both means are defined.
     """
     out: dict[str, float] = {}
     for m in methods:
@@ -209,7 +209,7 @@ def margins(table: Mapping[str, Mapping[str, Any]], methods: Sequence[str]) -> d
             continue
         fe = m[len("fused[") : m.index("]")]
         mine = mean_score(table[m].values())
-        for base in (method_name("feature_knn_2d", fe), "ilabel"):
+        for base in (method_name("feature_knn_2d", fe), "ilabel", "no_features"):
             if base in table and mine is not None:
                 theirs = mean_score(table[base].values())
                 if theirs is not None:

@@ -225,6 +225,7 @@ def classify_view(
     band_samples: int = 4,
     band: float | None = None,
     hole_stride: int = 4,
+    skip_holes: bool = False,
 ) -> dict[str, Tensor]:
     """``(H, W)`` int64 class ids of a view for each of several heads, rendered once.
 
@@ -250,6 +251,9 @@ def classify_view(
             ``depth_band``, 0.1 m by default: the band of training's fine samples).
         hole_stride: Fast readout: pixels without depth are interpolated from a grid
             this many times coarser.
+        skip_holes: Fast readout: leave the pixels without depth
+            (:func:`~ffframework.renderers.readout.measured_mask`) unrendered, labelled
+            -1, for a caller that labels them otherwise.
 
     Returns:
         Name -> ``(H, W)`` class ids on the CPU.
@@ -270,7 +274,7 @@ def classify_view(
     folded = {name: latent_classifier(hd, renderer) for name, hd in heads.items()}
     # decode G only for a feature head that cannot classify in latent space
     decode = any(folded[n] is None for n, hd in heads.items() if hd in feature_heads)
-    out = {name: torch.empty(h * w, dtype=torch.long) for name in heads}
+    out = {name: torch.full((h * w,), -1, dtype=torch.long) for name in heads}
 
     def sink(idx: Tensor, render: RenderOutput) -> None:
         cpu = idx.cpu()
@@ -297,6 +301,7 @@ def classify_view(
         band_samples=band_samples,
         band=band,
         hole_stride=hole_stride,
+        skip_holes=skip_holes,
     )
     return {name: ids.reshape(h, w) for name, ids in out.items()}
 
@@ -353,8 +358,8 @@ def segment_view(
 ) -> Tensor:
     """``(H, W)`` int64 class ids of a view from one (refitted) head; see :func:`classify_view`.
 
-    ``readout`` takes :func:`classify_view`'s ``readout``, ``band_samples``, ``band`` and
-    ``hole_stride``.
+    ``readout`` takes :func:`classify_view`'s ``readout``, ``band_samples``, ``band``,
+    ``hole_stride`` and ``skip_holes``.
     """
     return classify_view(
         {"head": head},

@@ -45,6 +45,7 @@ __all__ = [
     "render_frame",
     "readout_view",
     "readout_image",
+    "measured_mask",
 ]
 
 #: Readout paths of :func:`readout_view`.
@@ -187,6 +188,21 @@ def _bilinear_taps(
     return idx, wts
 
 
+def measured_mask(depth: Tensor, near: float | Tensor, far: float | Tensor) -> Tensor:
+    """Pixels whose measured depth lies strictly inside ``(near, far)``: the band-read ones.
+
+    Args:
+        depth: ``(...)`` measured depth (0, negative, NaN or inf = unknown).
+        near: Near bound, float or a tensor broadcastable to ``depth``.
+        far: Far bound, float or a tensor broadcastable to ``depth``.
+
+    Returns:
+        ``(...)`` bool; False marks a hole (no depth, or a depth outside the bounds, whose
+        band would lie outside them).
+    """
+    return torch.isfinite(depth) & (depth > near) & (depth < far)
+
+
 def readout_view(
     renderer: nn.Module,
     scene: SceneNetwork,
@@ -204,10 +220,12 @@ def readout_view(
     band_samples: int = 4,
     band: float | None = None,
     hole_stride: int = 4,
+    skip_holes: bool = False,
 ) -> None:
     """Render every pixel of a view, chunk by chunk, and hand each chunk to ``sink``.
 
-    The chunks cover every pixel exactly once; their order is not row-major in the
+    The chunks cover every pixel exactly once (in the ``"fast"`` mode with ``skip_holes``,
+    every pixel of :func:`measured_mask`); their order is not row-major in the
     ``"fast"`` mode (pixels with depth first, then holes), so ``sink`` receives the flat
     pixel indices of each chunk. ``weights`` / ``z_vals`` of a chunk are
     ``(n, band_samples)`` for band-rendered pixels, ``(n, 0)`` for interpolated ones.
@@ -233,6 +251,8 @@ def readout_view(
             ``depth_band``).
         hole_stride: Fast mode: pixels without depth are interpolated from a grid this
             many times coarser (1: rendered at full resolution).
+        skip_holes: Fast mode: do not render the pixels without depth at all (a caller
+            that labels them some other way, e.g. from the front-end's own features).
     """
     _check_view("readout_view", intrinsics, pose, chunk)
     if mode not in READOUT_MODES:
@@ -272,7 +292,7 @@ def readout_view(
             has = torch.zeros(n, dtype=torch.bool, device=dev)
         else:
             # a depth outside the bounds has no band inside them: treat it as a hole
-            has = torch.isfinite(hint) & (hint > near_t) & (hint < far_t)
+            has = measured_mask(hint, near_t, far_t)
         on_band = torch.nonzero(has).squeeze(1)
         for start in range(0, on_band.numel(), chunk):
             idx = on_band[start : start + chunk]
@@ -291,7 +311,7 @@ def readout_view(
                 ),
             )
         holes = torch.nonzero(~has).squeeze(1)
-        if holes.numel():
+        if holes.numel() and not skip_holes:
             _read_holes(
                 renderer, scene, intrinsics, pose, near, far, holes, sink,
                 chunk=chunk, features=features, decode=decode, stride=hole_stride, rays=rays,

@@ -70,7 +70,7 @@ class OnlineSystem:
         cfg: The composed run config (``conf/run.yaml``): groups ``frontend``,
             ``encoder``, ``scene``, ``renderer``, ``tracker``, ``keyframe`` and the keys
             ``device``, ``seed``, ``features``, ``near``, ``far``, ``latent_dim``,
-            ``init_pose``, ``map_every``, ``mapper``.
+            ``init_pose``, ``map_every``, ``features_every``, ``mapper``.
         device: Overrides ``cfg.device``.
 
     Example:
@@ -119,6 +119,10 @@ class OnlineSystem:
         self.map_every = int(config_value(cfg, "map_every", D.map_every))
         if self.map_every < 1:
             raise ValueError(f"map_every must be >= 1, got {self.map_every}")
+        #: Non-keyframe current frames get front-end features every n-th frame index.
+        self.features_every = int(config_value(cfg, "features_every", D.features_every))
+        if self.features_every < 1:
+            raise ValueError(f"features_every must be >= 1, got {self.features_every}")
         #: Consecutive tracking failures that make the system lost (``tracker.lost_after``).
         self.lost_after = int(config_value(cfg, "tracker.lost_after", TRACKER_DEFAULTS.lost_after))
         #: Keyframes tried per frame while lost (``tracker.relocalise_keyframes``).
@@ -431,10 +435,13 @@ class OnlineSystem:
         return stats
 
     def current_window_frame(self, frame: Frame, pose: Tensor) -> Keyframe:
-        """A non-keyframe frame as the (fixed-pose) current frame of a mapping window."""
-        return Keyframe.from_frame(
-            -1, frame, pose, self.features_for(frame.rgb), self.device, fixed=True
-        )
+        """A non-keyframe frame as the (fixed-pose) current frame of a mapping window.
+
+        It carries front-end features when its index is a multiple of ``features_every``
+        (else the round supervises its depth only; the window's keyframes keep theirs).
+        """
+        feats = self.features_for(frame.rgb) if frame.index % self.features_every == 0 else None
+        return Keyframe.from_frame(-1, frame, pose, feats, self.device, fixed=True)
 
     def can_bootstrap(self, frame: Frame) -> bool:
         """True when a (prepared) frame can start the map; else it is skipped with a warning."""

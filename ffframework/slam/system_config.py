@@ -23,6 +23,7 @@ class SystemDefaults:
     mode: str = "lockstep"
     init_pose: str = "identity"
     map_every: int = 1
+    features_every: int = 1
     near: float = 0.1
     far: float = 6.0
 

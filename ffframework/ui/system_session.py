@@ -27,7 +27,16 @@ from ffframework.mapfile.system import save_system
 from ffframework.ui.session import LiveSession, SessionError, SessionState
 from ffframework.viz.palette import blend_overlay
 
-__all__ = ["OVERLAY_ALPHA", "OVERLAY_UNLABELLED", "SystemSession", "render_overlay_labels"]
+__all__ = [
+    "OVERLAY_ALPHA",
+    "OVERLAY_READOUT",
+    "OVERLAY_UNLABELLED",
+    "SystemSession",
+    "render_overlay_labels",
+]
+
+#: How overlays are read out of the map (:func:`ffframework.labels.segment.classify_view`).
+OVERLAY_READOUT = {"readout": "fast", "band_samples": 1}
 
 #: Opacity of the class colours in the page's overlays.
 OVERLAY_ALPHA = 0.55
@@ -87,7 +96,11 @@ def render_overlay_labels(
         rows = (torch.arange(h) * depth.shape[0] // h).clamp_max(depth.shape[0] - 1)
         cols = (torch.arange(w) * depth.shape[1] // w).clamp_max(depth.shape[1] - 1)
         d_small = depth[rows][:, cols]
-    pred = segment_view(head, scene, renderer, small, pose, near, far, depth=d_small)
+    # the cheap readout (one sample at the measured surface, coarse holes) keeps a click's
+    # answer interactive; the overlay is shown, not scored
+    pred = segment_view(
+        head, scene, renderer, small, pose, near, far, depth=d_small, **OVERLAY_READOUT
+    )
     return pred.numpy().astype(np.int64)
 
 

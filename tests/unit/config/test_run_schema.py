@@ -236,3 +236,20 @@ def test_the_renderer_options_take_one_set_of_defaults():
         assert own.pop("_target_") not in ("", MISSING)
         assert own == shared
         assert [f.name for f in dataclasses.fields(cls)][0] == "_target_"
+
+
+def test_the_paper_preset_restores_the_published_configuration(run_cfg):
+    paper = compose_config("run", ["preset=paper"])
+    assert paper.scene.hidden_dim == 256 and run_cfg.scene.hidden_dim == 128
+    assert (paper.renderer.n_coarse, paper.renderer.n_fine) == (32, 12)
+    assert paper.renderer.sampling == "hierarchical"
+    assert paper.tracker._target_.endswith("ImapTracker")
+    assert paper.encoder._target_.endswith("OffAxisEncoder")
+    assert (paper.encoder.tessellation, paper.encoder.num_freqs) == (2, 10)
+    assert paper.mapper.feature_loss == "l2" and paper.features_every == 1
+    assert (paper.segmentation.readout, paper.segmentation.holes) == ("full", "map")
+    # a command-line value still wins over the preset, and eval takes it too
+    assert compose_config("run", ["preset=paper", "scene.hidden_dim=64"]).scene.hidden_dim == 64
+    assert compose_config("eval", ["preset=paper"]).scene.hidden_dim == 256
+    with pytest.raises(ConfigCompositionException):
+        compose_config("run", ["preset=fastest"])

@@ -91,6 +91,10 @@ def test_holes_take_the_front_ends_nearest_click_and_surfaces_keep_the_map():
     filled = _readout(system, snap, frames, INTR, 4096, {"holes": "front_end"})["nn"][3]
     assert (filled[:, 4:12] == only).all()  # pixels with depth keep the map's answer
     assert (filled[:, hole_cols] == 1 - only).all()  # the holes take the front-end's class
+    # the fast readout does not render the holes at all, and gives the same labels
+    fast = {"holes": "front_end", "readout": "fast", "band_samples": 1}
+    quick = _readout(system, snap, frames, INTR, 4096, fast)["nn"][3]
+    assert (quick[:, 4:12] == only).all() and (quick[:, hole_cols] == 1 - only).all()
 
 
 def test_readout_settings_carry_holes_and_anchors():

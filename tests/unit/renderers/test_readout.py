@@ -13,7 +13,7 @@ from ffframework.interfaces import FieldOutput, Intrinsics, SceneNetwork
 from ffframework.labels.heads import FeatureCosineHead, FeatureNNHead, SemanticMLPHead
 from ffframework.labels.segment import as_render_output, classify_view, latent_classifier
 from ffframework.renderers.latent import LatentRenderer
-from ffframework.renderers.readout import readout_image, render_frame
+from ffframework.renderers.readout import measured_mask, readout_image, readout_view, render_frame
 
 INTR = Intrinsics(fx=30.0, fy=30.0, cx=16.0, cy=12.0, width=32, height=24)
 WALL_Z = 1.5
@@ -120,6 +120,29 @@ def test_band_pixels_match_the_full_render_and_holes_are_filled():
     torch.testing.assert_close(one["latent"][~has], nohint["latent"][~has])
     # scene and renderer are back in training mode
     assert scene.training and renderer.training
+
+
+def test_skip_holes_renders_only_the_measured_pixels():
+    scene, renderer, pose, depth = _view(TEST_SEED)
+    depth[0, 0] = 9.0  # beyond far: no band inside the bounds, a hole too
+    has = measured_mask(depth, 0.1, 4.0)
+    assert not bool(has[0, 0]) and not bool(has[2, 3]) and bool(has[20, 20])
+    got = []
+    readout_view(
+        renderer, scene, INTR, pose, 0.1, 4.0, lambda idx, out: got.append(idx),
+        depth=depth, skip_holes=True,
+    )  # fmt: skip
+    seen = torch.cat(got).sort().values
+    torch.testing.assert_close(seen, torch.nonzero(has.reshape(-1)).squeeze(1))
+    heads = _heads(scene, renderer, pose, depth, TEST_SEED)
+    kept = classify_view(
+        heads, scene, renderer, INTR, pose, 0.1, 4.0, depth=depth, readout="fast",
+        skip_holes=True,
+    )  # fmt: skip
+    every = classify_view(heads, scene, renderer, INTR, pose, 0.1, 4.0, depth=depth, readout="fast")
+    for name in heads:
+        assert bool((kept[name][~has] == -1).all()) and bool((kept[name][has] >= 0).all())
+        assert torch.equal(kept[name][has], every[name][has])  # one code path, same chunks
 
 
 def test_no_depth_all_holes_and_latent_only():

@@ -65,6 +65,34 @@ def test_lockstep_tracks_maps_and_calls_hooks():
     assert all(k.features is not None for k in s.state.keyframe_list())
 
 
+def test_features_every_runs_the_front_end_on_keyframes_and_every_nth_current_frame():
+    s = OnlineSystem(small_cfg(features_every=2))
+    seen = []
+    inner = s.features_for
+
+    def counting(rgb):
+        seen.append(rgb)
+        return inner(rgb)
+
+    s.features_for = counting
+    windows = []
+    run_mapper = s.mapper.run
+
+    def spy(current, iterations=None):
+        if current is not None:
+            windows.append((current.frame_index, current.features is not None))
+        return run_mapper(current, iterations)
+
+    s.mapper.run = spy
+    run_lockstep(s, RoomSequence(6), progress=False)
+    # keyframes 0 and 3 always; the current frames 1, 2, 4, 5 only at even indices
+    assert windows == [(1, False), (2, True), (4, True), (5, False)]
+    assert len(seen) == 2 + 2
+    assert all(k.features is not None for k in s.state.keyframe_list())
+    with pytest.raises(ValueError, match="features_every"):
+        OnlineSystem(small_cfg(features_every=0))
+
+
 def test_lockstep_is_deterministic():
     runs = []
     for _ in range(2):
