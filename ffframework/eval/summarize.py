@@ -5,7 +5,9 @@ Jobs that differ only in ``seed`` are pooled; other overrides of a job (read fro
 ``.hydra/overrides.yaml``, front-end excluded since method names carry it) name a
 *variant* shown next to the method. For each method and scene the table gives the
 mean mIoU over seeds ± the sample standard deviation, and a ``Mean`` column of the
-per-seed means over scenes. Writes ``DIR/summary.json`` and ``DIR/summary.md``.
+per-seed means over scenes; a second table gives each job's margins of the fused system
+over the baselines (``results.json``: ``margins``, points) with the same statistics over
+seeds. Writes ``DIR/summary.json`` and ``DIR/summary.md``.
 """
 
 from __future__ import annotations
@@ -56,10 +58,10 @@ def summarize(root: Path) -> dict[str, Any]:
     """Gather every ``results.json`` under ``root``.
 
     Returns:
-        ``{"jobs": n, "scenes": [...], "rows": {row: {scene: stats}}}`` with ``stats`` =
-        ``{"mean", "std", "n", "values"}``
-        where ``row`` is ``method`` or ``method [variant]`` and ``"Mean"`` holds the per-seed
-        mean over scenes.
+        ``{"jobs": n, "scenes": [...], "rows": {row: {scene: stats}}, "margins": {name:
+        stats}}`` with ``stats`` = ``{"mean", "std", "n", "values"}``, where ``row`` is
+        ``method`` or ``method [variant]``, ``"Mean"`` holds the per-seed mean over scenes,
+        and ``margins`` the jobs' margins in points (``fused - baseline [variant]``).
 
     Raises:
         FileNotFoundError: No ``results.json`` under ``root``.
@@ -71,6 +73,7 @@ def summarize(root: Path) -> dict[str, Any]:
     scenes: list[str] = []
     # row -> seed -> scene -> miou
     per: dict[str, dict[Any, dict[str, float]]] = {}
+    margins: dict[str, list[float]] = {}
     experiments = set()
     variants = _variants([f.parent for f in files])
     for f in files:
@@ -81,6 +84,11 @@ def summarize(root: Path) -> dict[str, Any]:
         for s in data.get("scenes", []):
             if s not in scenes:
                 scenes.append(s)
+        for name, points in (data.get("margins") or {}).items():
+            if points is not None and math.isfinite(points):
+                margins.setdefault(f"{name} [{variant}]" if variant else name, []).append(
+                    float(points)
+                )
         for method, by_scene in data.get("miou", {}).items():
             row = f"{method} [{variant}]" if variant else method
             slot = per.setdefault(row, {}).setdefault((str(f.parent), seed), {})
@@ -106,6 +114,7 @@ def summarize(root: Path) -> dict[str, Any]:
         "experiments": sorted(experiments),
         "scenes": scenes,
         "rows": rows,
+        "margins": {name: _stats(vals) for name, vals in margins.items()},
     }
 
 
@@ -139,4 +148,21 @@ def to_markdown(summary: dict[str, Any]) -> str:
         f"{summary['jobs']} job(s) under `{summary['root']}`. mIoU (%), mean ± standard "
         "deviation over seeds (number of seeds); `Mean` is over scenes, per seed.\n\n"
     )
-    return head + markdown_table(recs, ["Method", *cols]) + "\n"
+    text = head + markdown_table(recs, ["Method", *cols]) + "\n"
+    if summary.get("margins"):
+        rows = [
+            {
+                "Margin": name,
+                "points": f"{st['mean']:+.1f} ± {st['std']:.1f} ({st['n']})",
+                "per seed": ", ".join(f"{v:+.1f}" for v in st["values"]),
+            }
+            for name, st in summary["margins"].items()
+            if st.get("mean") is not None
+        ]
+        text += (
+            "\nMargins of the fused system over the baselines (mIoU points, mean over "
+            "scenes per job), mean ± standard deviation over seeds:\n\n"
+            + markdown_table(rows, ["Margin", "points", "per seed"])
+            + "\n"
+        )
+    return text

@@ -13,13 +13,14 @@ from ffframework.eval.report import overlay_panel, results_table
 from ffframework.eval.summarize import summarize
 
 
-def _job(root, name, seed, miou, overrides=("seed=0",)):
+def _job(root, name, seed, miou, overrides=("seed=0",), margins=None):
     d = root / name
     (d / ".hydra").mkdir(parents=True)
     (d / ".hydra" / "overrides.yaml").write_text("\n".join(f"- {o}" for o in overrides) + "\n")
-    (d / "results.json").write_text(
-        json.dumps({"experiment": "coverage", "seed": seed, "scenes": ["a", "b"], "miou": miou})
-    )
+    res = {"experiment": "coverage", "seed": seed, "scenes": ["a", "b"], "miou": miou}
+    if margins is not None:
+        res["margins"] = margins
+    (d / "results.json").write_text(json.dumps(res))
 
 
 def test_summary_pools_seeds_and_keeps_variants_apart(tmp_path):
@@ -35,6 +36,19 @@ def test_summary_pools_seeds_and_keeps_variants_apart(tmp_path):
     assert fused["Mean"]["mean"] == pytest.approx(0.7) and fused["Mean"]["values"] == [0.6, 0.8]
     assert s["rows"]["fused [mapper.iterations=1]"]["Mean"]["mean"] == pytest.approx(0.1)
     assert s["rows"]["knn"]["b"]["mean"] == pytest.approx(0.4)
+
+
+def test_summary_gives_the_margins_spread_over_seeds(tmp_path):
+    _job(tmp_path, "0", 0, {"fused": {"a": 0.5, "b": 0.7}}, ["seed=0"], {"fused - knn": 4.0})
+    _job(tmp_path, "1", 1, {"fused": {"a": 0.7, "b": 0.9}}, ["seed=1"], {"fused - knn": 8.0})
+    _job(tmp_path, "2", 0, {"fused": {"a": 0.1, "b": 0.1}}, ["seed=0", "x=1"], {"fused - knn": -2})
+    s = summarize(tmp_path)
+    m = s["margins"]["fused - knn"]
+    assert m["mean"] == pytest.approx(6.0) and m["std"] == pytest.approx(np.std([4, 8], ddof=1))
+    assert s["margins"]["fused - knn [x=1]"]["values"] == [-2.0]
+    main([str(tmp_path)])
+    md = (tmp_path / "summary.md").read_text()
+    assert "| fused - knn | +6.0 ± 2.8 (2) | +4.0, +8.0 |" in md
 
 
 def test_summarize_cli_writes_files(tmp_path, capsys):
