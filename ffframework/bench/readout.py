@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 from collections.abc import Sequence
@@ -146,6 +147,7 @@ def main(argv: Sequence[str]) -> int:
     head = {"feature_nn": _head(ns.feature_dim, ns.classes, ns.seed)}
     near, far = float(cfg.near), float(cfg.far)
     info = machine_info("cpu")
+    info["load_average_before"] = _load()
     records: list[dict[str, Any]] = []
     for name, kw in CASES:
         repeats = ns.full_repeats if kw["readout"] == "full" else ns.repeats
@@ -165,11 +167,20 @@ def main(argv: Sequence[str]) -> int:
         }
         records.append(rec)
         print(f"{name:<66} {wall:8.2f} s  (cpu {cpu:.2f} s)", flush=True)
+        info["load_average_after"] = _load()
         write_json(ns.out, {"benchmark": "readout", "machine": info, "records": records,
                             "overrides": list(ns.overrides)})  # fmt: skip
     if not ns.no_docs:
         update_docs_section("readout", _body(records, info, ns, cfg), ns.docs_page)
     return 0
+
+
+def _load() -> float | None:
+    """1-minute load average (other processes sharing the cores), or None."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
 
 
 def _body(records: list[dict[str, Any]], info: dict[str, Any], ns: Any, cfg: Any) -> str:
@@ -184,13 +195,19 @@ def _body(records: list[dict[str, Any]], info: dict[str, Any], ns: Any, cfg: Any
             "## Readout: segmenting one view (`ffusion bench readout`)",
             "",
             f"Machine: {info['processor']}, {info['cpu_count']} cores, torch {info['torch']}, "
-            f"{ns.threads} torch thread(s), {info['date']}. The map of `conf/run.yaml` "
+            f"{ns.threads} torch thread(s), {info['date']}; 1-minute load average "
+            f"{info.get('load_average_before')} before and {info.get('load_average_after')} "
+            "after (other processes on the cores stretch the wall time more than the process "
+            "CPU time, `cpu_s_per_view`). The map of `conf/run.yaml` "
             f"(h = {cfg.scene.hidden_dim}, `{str(cfg.encoder._target_).rsplit('.', 1)[-1]}`, "
             f"{cfg.renderer.n_coarse} + {cfg.renderer.n_fine} samples, k = {ns.feature_dim}), "
             f"one {ns.width}x{ns.height} view with {100 * ns.holes:.0f} % of its pixels "
             f"without depth, a nearest-click head with {ns.classes} classes. Median of "
             f"{ns.repeats} timed runs ({ns.full_repeats} for the full readout). Target: "
-            f"<= {TARGET_S:g} s per 640x480 view on one core. The mIoU of each setting: "
+            f"<= {TARGET_S:g} s per 640x480 view on one core. 'holes skipped' is the "
+            "default (`segmentation.holes=front_end`) without the front-end pass that labels "
+            "the holes (the `frontend` table above: about 1-1.6 s for EfficientNet-Lite0 at "
+            "640x480, a pass the 2D baseline makes too). The mIoU of each setting: "
             'docs/results.md ("The readout").',
             "",
             markdown_table(
