@@ -22,8 +22,10 @@ defaults:
 scene:
   hidden_dim: 128
 renderer:
-  n_coarse: 16
-  n_fine: 8
+  # 8 + 4 samples per mapping ray: measured against 16 + 8 (docs/results.md) at equal
+  # mIoU on the demo scene and the shelf, for half the cost of a mapping step.
+  n_coarse: 8
+  n_fine: 4
   sampling: depth_guided   # fine samples in a band around the measured depth (hierarchical elsewhere)
 
 hydra:

@@ -66,18 +66,9 @@ CPU_OVERRIDES: tuple[str, ...] = (
 #: The tracker options every case is run with, side by side (``--trackers``).
 TRACKERS: tuple[str, ...] = ("imap", "rgbd_odometry", "hybrid")
 
-#: The map part of the fast preset: a 64-wide MLP with Fourier encoding, fewer mapping
-#: rays, steps and window frames.
-FAST_MAP_OVERRIDES: tuple[str, ...] = (
-    "encoder=fourier",
-    "encoder.num_freqs=6",
-    "scene.hidden_dim=64",
-    "mapper.iterations=5",
-    "mapper.rays_per_frame=100",
-    "mapper.feature_rays_per_frame=50",
-    "mapper.window=3",
-    "mapper.bootstrap_iterations=200",
-)
+#: The map part of the fast preset: ``conf/preset/fast.yaml`` (a 64-wide MLP with Fourier
+#: encoding, fewer mapping rays, steps and window frames).
+FAST_MAP_OVERRIDES: tuple[str, ...] = ("preset=fast",)
 
 #: The tracker part of the fast preset, per tracker option (only keys the option has:
 #: the odometry has no iterations or pixels to cut, the hybrid keeps its few iterations).
@@ -308,56 +299,59 @@ def _body(records: list[dict[str, Any]], info: dict[str, Any], note: str) -> str
 
 
 NOTE = """
-**What limits speed.** Every tracking iteration and mapping step is a forward and
-backward pass of the MLP at rays x samples points (tracking: `tracker.n_pixels` x
-(`renderer.n_coarse` + `renderer.n_fine`), 20 iterations per frame by default), so the
-cost is set by network width, encoding size, sample count and iteration counts (profiles
-show the time in the linear layers and their backward pass, not in Python). In real-time
-mode the tracking and mapping threads get one core each, and the front-end runs in the
-mapping thread: EfficientNet-Lite0 at 640x480 costs ~110-530 ms of each mapping round
-(`features_ms`). Frames arrive at 30 Hz, so at 4 Hz the tracker sees every 7th or 8th
-frame, ~6 cm apart on these sequences, and 10 iterations do not close that gap: the
-real-time runs lose track (their ATE), while the same fast preset in lockstep (every
-frame) tracks office-b to 4.4 cm. On an idle machine the fast preset meets the rate
-targets with features fused (7.3 Hz tracking, 5.2 Hz mapping in the table) but not the
-accuracy.
+**Where the time goes** (2026-12-17, a fresh 2-core AMD EPYC machine with nothing else
+running, the defaults of `conf/run.yaml`: h = 128, off-axis encoding, 8 + 4
+depth-guided samples per mapping ray, 3 mapping steps per frame over a window of up to
+5 frames, EfficientNet-Lite0 at 640x480). A lockstep frame costs 1.5-1.6 s all in: the
+mapping round 1.16-1.20 s (`map_round_ms`: 3 steps of 1,500 rays x 12 samples, four
+fifths of it the MLP's forward and backward passes, "Where a mapping step's time goes"
+below), the front-end 0.16 s (`features_ms`), the odometry 32 ms (`track_ms`) and the
+7 s bootstrap spread over 50 frames (0.14 s). The 0.5 s target therefore needs less
+mapping per frame, not a faster tracker: with `map_every=4` (a round every 4th frame and
+on every keyframe; the rows so named, `--skip-realtime --trackers rgbd_odometry
+map_every=4`) office-b and icl-livingroom-micro run at 0.50 and 0.48 s per frame and
+meet both lockstep targets (ATE 1.14 and 0.56 cm), at a cost in the map (fidelity
+cosine 0.05-0.07 lower, agreement 3-7 points lower); office-a takes 12 keyframes,
+each mapped, and stays at 0.80 s. office-a misses the 2 cm target with every tracker and
+budget (3.4-3.5 cm; its reference poses are themselves a reconstruction).
 
-**The labelling defaults cost some tracking accuracy.** The table uses the defaults of
-2026-12-15 (`mapper.feature_weight=10`, `keyframe.max_interval=8`, chosen for one-click
-labelling, docs/results.md). Lockstep ATE on office-a / office-b, 50 frames (lockstep
-results do not depend on the machine's load):
+**The tracker options.** `rgbd_odometry` (the default, frame to keyframe) tracks at
+31-43 Hz in lockstep. `hybrid` adds 0.3 s of iMAP iterations per frame and changes the
+ATE by 0.1 cm or less. `imap` (20 iterations x 200 pixels through the map per frame)
+runs at 1 Hz and drifts to 4.9-6.2 cm over 50 frames against the CPU-sized map: it is the
+faithful option for `preset=paper` on a GPU, not for this machine.
 
-| feature weight | `keyframe.max_interval` | keyframes | ATE office-a / office-b |
-|---|---|---|---|
-| 1 | 0 (the iMAP rule alone; the defaults before) | 1 / 1 | 3.77 / 2.63 cm |
-| 1 | 8 | 7 / 7 | 4.34 / 1.99 cm |
-| 10 | 0 | 1 / 1 | 5.04 / 3.20 cm |
-| 10 | 8 (the defaults, the table) | 7 / 7 | 3.79 / 3.09 cm |
+**Real time.** Each realtime case streams 50 frames at the recorded 30 Hz (1.7 s). The
+odometry tracks at 14.7-17.4 Hz there (icl-livingroom-micro just under the 15 Hz target;
+half its lockstep rate: the mapping thread and
+Open3D's own threads share the two cores) and drops the frames that arrive while it is
+busy (33-35 of 50); its ATE is that of lockstep on office-b and icl (1.14 and 0.43 cm).
+The default mapping round (3 steps plus the front-end pass of the newest frame) runs at
+0.84-0.86 Hz, so **the 2 Hz mapping target is missed by the defaults**: it needs a step
+of about 0.1 s, a third of today's. **`preset=fast`** (`conf/preset/fast.yaml`: h = 64,
+Fourier encoding, 100 + 50 rays per frame, 3 window frames, 5 steps per round) with the
+odometry **meets all three realtime targets on office-b and icl-livingroom-micro**
+(15.9-18.4 Hz tracking, 3.1-3.7 Hz mapping with features fused, ATE 0.39-1.12 cm; the
+benchmark runs the fast cases on the first sequence, office-b and icl were run with
+`--skip-lockstep --trackers rgbd_odometry --sequences sun3d-office-b,icl-livingroom-micro`
+and the preset's values as overrides, so office-b's fast case appears twice) and misses
+the ATE on office-a (6.5 cm; 3.4 cm even in lockstep). The price is the map: a 64-wide
+network fed a third of the rays, which these rate figures do not score (docs/results.md
+for labelling with the defaults). `imap` and `hybrid`
+track at 0.7-5 Hz in real time, see one frame in five or fewer and drift (4.3-29 cm).
 
-The heavier feature loss, which shares the MLP trunk with the geometry, is worse in
-three of the four pairs (by up to 1.3 cm; office-a with the extra keyframes is 0.6 cm
-better); over both sequences the mean goes from 3.2 cm (the old defaults) to 3.4 cm, and
-office-b now misses the 3 cm target. For geometry alone:
+**Earlier findings that still hold.** Two torch threads per process on a machine busy
+with other work make OpenMP oversubscribe and run 5-10x slower than one (`threads=1`).
+Depth beyond `far` (these sequences reach 7 m) dominated the tracking loss of the first
+runs of this benchmark (24.6 cm on office-b); such depth is treated as invalid. With the
+paper's keyframe rule (normalised depth error < 0.1 for < 65 % of pixels) the slowly
+moving office sequences need no keyframe beyond the first in 50 frames;
+`keyframe.max_interval=8` adds one every 8 frames. A heavier feature loss
+(`mapper.feature_weight=10`, chosen for labelling) shares the MLP trunk with the
+geometry and cost up to 1.3 cm of ATE with the iMAP tracker; for geometry alone:
 `ffusion bench slam mapper.feature_weight=1`.
 
-**What was tried** (sun3d, 30-50 frames, lockstep, one torch thread, shared machine):
-the paper's network (h = 256, off-axis encoding with 10 octaves, 32 + 12 samples) takes
-seconds per tracked frame; the default CPU configuration of `conf/run.yaml` (h = 128, 16
-+ 8 depth-guided samples) ~1.3 s per frame and ~2 s per mapping round (table); the fast
-preset (`FAST_OVERRIDES`: h = 64, Fourier encoding, 8 + 8 samples and 100 pixels in
-tracking, 10 iterations) ~0.14-0.27 s per frame: mapping beats 1 Hz, tracking is near 5
-Hz and passed it (7.2 Hz, 3.2 Hz mapping) in an earlier run on a less loaded machine.
-Two torch threads per process on a machine busy with other work made OpenMP
-oversubscribe and ran 5-10x slower than one thread. Depth beyond `far` (these sequences
-reach 7 m) dominated the tracking loss: office-b gave 24.6 cm ATE in the first run of
-this benchmark, and three of its first 20 frames failed with "loss blew up" under the
-fast preset; such depth is now treated as invalid (2.6 cm). On office-b with the fast
-preset, tracker variants (20 iterations, 300 pixels, lr 0.005) and keyframe variants
-(`every_n` n=5: 10 keyframes; imap with `min_good_fraction=0.9`: 22 keyframes) all gave
-4.3-5.2 cm: the limit is the map's accuracy for the compute budget (mean keyframe depth
-error 7-12 cm at 640x480), not the tracker's optimisation or the keyframe count. With
-the paper's rule (normalised depth error < 0.1 for < 65 % of pixels) the slowly moving
-office sequences need no keyframe beyond the first in 50 frames.
+No GPU was lent to this project's sessions this round: `device=cuda` is not measured.
 """
 
 

@@ -253,3 +253,14 @@ def test_the_paper_preset_restores_the_published_configuration(run_cfg):
     assert compose_config("eval", ["preset=paper"]).scene.hidden_dim == 256
     with pytest.raises(ConfigCompositionException):
         compose_config("run", ["preset=fastest"])
+
+
+def test_the_fast_preset_shrinks_the_map_and_keeps_the_rest(run_cfg):
+    fast = compose_config("run", ["preset=fast"])
+    assert fast.scene.hidden_dim == 64 and fast.encoder._target_.endswith("FourierEncoder")
+    assert (fast.mapper.iterations, fast.mapper.window) == (5, 3)
+    assert (fast.mapper.rays_per_frame, fast.mapper.feature_rays_per_frame) == (100, 50)
+    # what the preset does not name stays at the defaults of conf/run.yaml
+    assert fast.tracker._target_ == run_cfg.tracker._target_
+    assert fast.renderer.n_coarse == run_cfg.renderer.n_coarse
+    assert fast.segmentation.readout == run_cfg.segmentation.readout
