@@ -171,10 +171,20 @@ def run_methods(
                 knn.snapshots["before_part"] = before.preds
             runs[method_name("feature_knn_2d", fe)] = knn
         del system  # free this front-end's map before the next one is built
-    if "ilabel" in methods:
-        log(f"[eval] scene {scene}: ilabel (features off, colour on)")
-        overrides = plain(option(ev, "ilabel_overrides")) or ILABEL_OVERRIDES
-        il, _ = run_fused(
+    # The feature-free baselines: the same system with the front-end off, read out by the
+    # semantic head trained from the clicks alone.
+    feature_free = {
+        "ilabel": (
+            "features off, colour on",
+            plain(option(ev, "ilabel_overrides")) or ILABEL_OVERRIDES,
+        ),
+        "no_features": ("features off, colour off", NO_FEATURES_OVERRIDES),
+    }
+    for name, (what, overrides) in feature_free.items():
+        if name not in methods:
+            continue
+        log(f"[eval] scene {scene}: {name} ({what})")
+        heads, _ = run_fused(
             cfg,
             dataset,
             clicks.clicks,
@@ -186,20 +196,5 @@ def run_methods(
             snapshot_before=clicks.snapshot_before,
             chunk=chunk,
         )
-        runs["ilabel"] = il["semantic_mlp"]
-    if "no_features" in methods:
-        log(f"[eval] scene {scene}: no_features (features off, colour off)")
-        nf, _ = run_fused(
-            cfg,
-            dataset,
-            clicks.clicks,
-            frames,
-            ["semantic_mlp"],
-            frontend=None,
-            overrides=NO_FEATURES_OVERRIDES,
-            schedule_at=clicks.schedule_at,
-            snapshot_before=clicks.snapshot_before,
-            chunk=chunk,
-        )
-        runs["no_features"] = nf["semantic_mlp"]
+        runs[name] = heads["semantic_mlp"]
     return runs
