@@ -46,6 +46,7 @@ def main() -> None:
     from ffframework.config.compose import compose_config
     from ffframework.eval import protocols, runner
     from ffframework.eval.scoring import score_predictions
+    from ffframework.io.atomic import write_json
 
     records: dict[str, Any] = {}
     original = runner.readout_heads
@@ -64,7 +65,7 @@ def main() -> None:
                 rec[head] = {"miou": sc["miou"], "per_class": sc["per_class_iou"]}
             records[name] = rec
             print(name, json.dumps(rec), flush=True)
-            Path(ns.out).write_text(json.dumps(records, indent=1))
+            write_json(ns.out, records)  # after every readout: an interrupted run keeps them
         return original(system, heads, frames, intrinsics, chunk, readout)
 
     runner.readout_heads = every_readout

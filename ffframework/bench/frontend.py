@@ -11,7 +11,6 @@ Results go to ``--out`` (JSON) and to the ``frontend`` section of ``docs/benchma
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
 import time
@@ -98,20 +97,17 @@ def time_frontend(
     }
 
 
-def _load_average() -> float | None:
-    """1-minute system load average (None where the OS has none)."""
-    try:
-        return round(os.getloadavg()[0], 2)
-    except (AttributeError, OSError):  # pragma: no cover - Windows
-        return None
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark; returns a process exit code."""
     args = _parser().parse_args(list(argv) if argv is not None else None)
     import torch
 
-    from ffframework.bench.report import machine_info, update_docs_section, write_json
+    from ffframework.bench.report import (
+        load_average,
+        machine_info,
+        update_docs_section,
+        write_json,
+    )
 
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("ffusion bench frontend: --device cuda but CUDA is not available", file=sys.stderr)
@@ -119,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     hw = (args.height, args.width)
-    load_before = _load_average()
+    load_before = load_average()
     records = []
     for name in args.options:
         rec = time_frontend(name, args.device, hw, args.warmup, args.repeats, args.seed)
@@ -129,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         records.append(rec)
     info = machine_info(args.device)
-    info["load_average_1m"] = [load_before, _load_average()]  # other processes on the cores
+    info["load_average_1m"] = [load_before, load_average()]  # other processes on the cores
     result = {
         "benchmark": "frontend",
         "frame": f"{args.width}x{args.height}",

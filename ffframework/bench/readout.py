@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import statistics
 import time
 from collections.abc import Sequence
@@ -134,7 +133,12 @@ def main(argv: Sequence[str]) -> int:
     import torch
 
     from ffframework.assembly import build_map
-    from ffframework.bench.report import machine_info, update_docs_section, write_json
+    from ffframework.bench.report import (
+        load_average,
+        machine_info,
+        update_docs_section,
+        write_json,
+    )
     from ffframework.config.compose import compose_config
     from ffframework.labels.segment import classify_view
 
@@ -147,7 +151,7 @@ def main(argv: Sequence[str]) -> int:
     head = {"feature_nn": _head(ns.feature_dim, ns.classes, ns.seed)}
     near, far = float(cfg.near), float(cfg.far)
     info = machine_info("cpu")
-    info["load_average_before"] = _load()
+    info["load_average_before"] = load_average()
     records: list[dict[str, Any]] = []
     for name, kw in CASES:
         repeats = ns.full_repeats if kw["readout"] == "full" else ns.repeats
@@ -167,20 +171,12 @@ def main(argv: Sequence[str]) -> int:
         }
         records.append(rec)
         print(f"{name:<66} {wall:8.2f} s  (cpu {cpu:.2f} s)", flush=True)
-        info["load_average_after"] = _load()
+        info["load_average_after"] = load_average()
         write_json(ns.out, {"benchmark": "readout", "machine": info, "records": records,
                             "overrides": list(ns.overrides)})  # fmt: skip
     if not ns.no_docs:
         update_docs_section("readout", _body(records, info, ns, cfg), ns.docs_page)
     return 0
-
-
-def _load() -> float | None:
-    """1-minute load average (other processes sharing the cores), or None."""
-    try:
-        return round(os.getloadavg()[0], 2)
-    except OSError:
-        return None
 
 
 def _body(records: list[dict[str, Any]], info: dict[str, Any], ns: Any, cfg: Any) -> str:

@@ -16,9 +16,24 @@ from typing import Any
 from ffframework.io.atomic import write_json
 from ffframework.io.tables import markdown_table
 
-__all__ = ["DOCS_PAGE", "machine_info", "markdown_table", "update_docs_section", "write_json"]
+__all__ = [
+    "DOCS_PAGE",
+    "load_average",
+    "machine_info",
+    "markdown_table",
+    "update_docs_section",
+    "write_json",
+]
 
 DOCS_PAGE = Path(__file__).resolve().parents[2] / "docs" / "benchmarks.md"
+
+
+def load_average() -> float | None:
+    """1-minute system load average (other processes sharing the cores); None without one."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except (AttributeError, OSError):  # pragma: no cover - Windows
+        return None
 
 
 def machine_info(device: str = "cpu") -> dict[str, Any]:

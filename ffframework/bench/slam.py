@@ -235,14 +235,6 @@ def _peak_rss_mb() -> float | None:
         return None
 
 
-def _load() -> float | None:
-    """1-minute load average (other processes sharing the cores), or None."""
-    try:
-        return round(os.getloadavg()[0], 2)
-    except OSError:
-        return None
-
-
 def _mean(xs: Sequence[float]) -> float:
     return sum(xs) / len(xs) if xs else math.nan
 
@@ -357,7 +349,12 @@ No GPU was lent to this project's sessions this round: `device=cuda` is not meas
 
 def main(argv: Sequence[str]) -> int:
     """Run the benchmark; ``--help`` lists the options."""
-    from ffframework.bench.report import machine_info, update_docs_section, write_json
+    from ffframework.bench.report import (
+        load_average,
+        machine_info,
+        update_docs_section,
+        write_json,
+    )
 
     p = argparse.ArgumentParser(prog="ffusion bench slam", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="docs/bench/slam.json", help="JSON output file")
@@ -411,7 +408,7 @@ def main(argv: Sequence[str]) -> int:
         print(f"ffusion bench slam: unknown tracker options {unknown or trackers}; known: {known}")
         return 2
     base = [*CPU_OVERRIDES, *ns.overrides]
-    load_before = _load()
+    load_before = load_average()
     records: list[dict[str, Any]] = []
     info = machine_info("cpu")
     info["load_average_before"] = load_before
@@ -420,7 +417,7 @@ def main(argv: Sequence[str]) -> int:
         # the JSON is rewritten after every case, so an interrupted benchmark keeps its cases
         records.append(rec)
         print(_line(rec), flush=True)
-        info["load_average_after"] = _load()
+        info["load_average_after"] = load_average()
         write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
 
     if not ns.skip_lockstep:
@@ -455,7 +452,7 @@ def main(argv: Sequence[str]) -> int:
                         *extra,
                     ]
                     record(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
-    info["load_average_after"] = _load()
+    info["load_average_after"] = load_average()
     write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
     if not ns.no_docs:
         update_docs_section("slam", _body(records, info, NOTE))
