@@ -21,7 +21,9 @@ clicks: null          # click file / inline list; null: the dataset's clicks.jso
 
 eval:
   name: custom
-  methods: [fused, feature_knn_2d, ilabel]   # fused system, the 2D baseline, the colour-only field (+ no_features: geometry only)
+  # fused system, the 2D baseline (raw, the paper's; and on centred features), the colour-only
+  # field (+ no_features: geometry only)
+  methods: [fused, feature_knn_2d, feature_knn_2d_centred, ilabel]
   heads: [feature_nn, semantic_mlp, feature_cosine]  # label heads read out of the same fused map
   frontends: null     # null: the selected `frontend`; or a list of front-end names
   scenes: null        # list of {name, dataset: {overrides of the dataset config}, clicks?}; null: `dataset`

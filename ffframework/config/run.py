@@ -96,6 +96,14 @@ class HoleReadout(StrEnum):
     front_end = "front_end"
 
 
+class CentreMode(StrEnum):
+    """Which cosine readouts compare features less the keyframes' mean feature."""
+
+    none = "none"
+    map = "map"
+    all = "all"
+
+
 @dataclass
 class CheckpointConfig:
     """``map.pt`` and ``trajectory.txt`` while the run goes on (``resume=`` continues).
@@ -156,6 +164,12 @@ class SegmentationConfig:
             map like every other pixel) or ``front_end`` (the front-end's own features of
             the view, nearest click by cosine, as the 2D baseline labels them: where the
             sensor saw no surface, the map holds no observed geometry to render).
+        centre: Which cosine readouts compare features after subtracting the mean
+            front-end feature of the keyframes
+            (:func:`ffframework.labels.segment.keyframe_feature_mean`): ``none`` (the raw
+            features, as the paper), ``map`` (the map's feature heads) or ``all`` (also
+            the front-end labels of the depth holes). The ``feature_knn_2d`` baseline
+            stays raw (``ffusion eval``'s ``feature_knn_2d_centred`` is the centred one).
     """
 
     enabled: bool = True
@@ -169,6 +183,7 @@ class SegmentationConfig:
     hole_stride: int = 4
     anchors: AnchorSource = AnchorSource.rendered
     holes: HoleReadout = HoleReadout.front_end
+    centre: CentreMode = CentreMode.none
 
 
 @dataclass

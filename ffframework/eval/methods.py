@@ -1,8 +1,9 @@
 """Which methods an experiment compares, how its rows are named, and running them on one scene.
 
-``eval.methods`` picks among :data:`METHODS`; ``fused`` and ``feature_knn_2d`` run once
-per front-end (``eval.frontends``, default the config's own), ``fused`` read out by
-every label head of ``eval.heads``. How each method runs is in
+``eval.methods`` picks among :data:`METHODS`; ``fused``, ``feature_knn_2d`` and
+``feature_knn_2d_centred`` (the 2D baseline on features less the clicked frames' mean
+feature) run once per front-end (``eval.frontends``, default the config's own), ``fused``
+read out by every label head of ``eval.heads``. How each method runs is in
 :mod:`ffframework.eval.runner`; this module decides which runs are made and names
 them (``fused[efficientnet_lite0]/feature_nn``, ``feature_knn_2d[...]``, ``ilabel``,
 ``no_features``).
@@ -34,7 +35,7 @@ __all__ = [
 DEFAULT_HEAD = "feature_nn"
 
 #: The methods ``eval.methods`` may name, in the order they are run.
-METHODS = ("fused", "feature_knn_2d", "ilabel", "no_features")
+METHODS = ("fused", "feature_knn_2d", "feature_knn_2d_centred", "ilabel", "no_features")
 
 #: Config keys merged into the system for ``ilabel`` unless ``eval.ilabel_overrides`` says
 #: otherwise: no features, a colour head (geometry + colour, photometric loss).
@@ -49,8 +50,8 @@ def method_name(kind: str, frontend: str | None = None, head: str | None = None)
     """Row name: ``fused[efficientnet_lite0]/feature_nn``, ``feature_knn_2d[...]``, ``ilabel``."""
     if kind == "fused":
         return f"fused[{frontend}]/{head}"
-    if kind == "feature_knn_2d":
-        return f"feature_knn_2d[{frontend}]"
+    if kind in ("feature_knn_2d", "feature_knn_2d_centred"):
+        return f"{kind}[{frontend}]"
     return kind
 
 
@@ -153,12 +154,15 @@ def run_methods(
             )
             for h, r in fused.items():
                 runs[method_name("fused", fe, h)] = r
-        if "feature_knn_2d" in methods:
-            frontend = getattr(system, "frontend", None)
-            if frontend is None:
+        frontend = getattr(system, "frontend", None)
+        for kind in ("feature_knn_2d", "feature_knn_2d_centred"):
+            if kind not in methods:
+                continue
+            if frontend is None:  # built once for both kinds
                 frontend = registry.build("frontend", registry.config_for("frontend", fe))
             dev = str(option(cfg, "device", "cpu"))
-            knn = run_knn_2d(frontend, dataset, clicks.clicks, frames, clicks.classes, device=dev)
+            centre = kind == "feature_knn_2d_centred"
+            knn = run_knn_2d(frontend, dataset, clicks.clicks, frames, clicks.classes, dev, centre)
             if clicks.split is not None:
                 before = run_knn_2d(
                     frontend,
@@ -166,11 +170,12 @@ def run_methods(
                     clicks.coverage_clicks,
                     frames,
                     clicks.coverage_classes,
-                    device=dev,
+                    dev,
+                    centre,
                 )
                 knn.snapshots["before_part"] = before.preds
-            runs[method_name("feature_knn_2d", fe)] = knn
-        del system  # free this front-end's map before the next one is built
+            runs[method_name(kind, fe)] = knn
+        del system, frontend  # free this front-end's map before the next one is built
     # The feature-free baselines: the same system with the front-end off, read out by the
     # semantic head trained from the clicks alone.
     feature_free = {

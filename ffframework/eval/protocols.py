@@ -366,7 +366,7 @@ def score_run(
     Returns:
         ``{}`` when nothing can be scored (no clicks or no labels), else ``miou``,
         ``per_class_iou``, ``pixel_accuracy``, ``scored_frames``, ``head`` and, with
-        ``knn``, the same under ``feature_knn_2d``.
+        ``knn``, the same under ``feature_knn_2d`` and ``feature_knn_2d_centred``.
     """
     state = system.state
     classes = list(state.class_names)
@@ -399,6 +399,10 @@ def score_run(
         )
         out["feature_knn_2d"] = brief(score_predictions(frames, base.preds).to_dict())
         panels["feature_knn_2d"] = base.preds
+        centred = run_knn_2d(
+            system.frontend, dataset, clicks, frames, classes, str(system.device), centre=True
+        )
+        out["feature_knn_2d_centred"] = brief(score_predictions(frames, centred.preds).to_dict())
     if out_dir is not None:
         seg = Path(out_dir) / "segmentation"
         for i in frames.frames:

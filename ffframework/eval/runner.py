@@ -29,7 +29,7 @@ from ffframework.datasets.clicks import Click
 from ffframework.eval.frames import EvalFrames
 from ffframework.labels.baselines import FeatureKNN2D
 from ffframework.labels.clicks import ClickSchedule, ClickWarning
-from ffframework.labels.segment import classify_view, refit_head
+from ffframework.labels.segment import classify_view, keyframe_feature_mean, refit_head
 from ffframework.plugins import registry
 from ffframework.renderers.readout import measured_mask
 
@@ -125,20 +125,25 @@ def _snapshot(
     """Freeze the current map and fit ``heads`` on the current clicks.
 
     ``readout["anchors"]`` (:func:`readout_settings`) is the clicks' feature source
-    (:func:`ffframework.labels.segment.render_clicks`; default ``rendered``).
+    (:func:`ffframework.labels.segment.render_clicks`; default ``rendered``), and
+    ``readout["centre"]`` (``map`` or ``all``) whether the feature heads centre their
+    features.
     """
     anchors = str((readout or {}).get("anchors", "rendered"))
+    centre = str((readout or {}).get("centre", "none")) in ("map", "all")
     for head in heads.values():
-        refit_head(head, system.state, anchors)
+        refit_head(head, system.state, anchors, centre=centre)
     scene, renderer, _ = system.state.snapshot_map()
     return _MapSnapshot(scene, renderer, dict(heads), list(system.state.class_names))
 
 
-def _hole_filler(system: Any) -> FeatureKNN2D | None:
+def _hole_filler(system: Any, centre: bool = False) -> FeatureKNN2D | None:
     """The front-end's own nearest-click labels, for pixels without measured depth.
 
     The anchors are the clicks' front-end features in their keyframes (class ids in the
     system's order); None when the run has no front-end or no click with features.
+    ``centre``: compare features less the keyframes' mean feature
+    (``segmentation.centre=all``).
     """
     from ffframework.eval.fidelity import click_features
 
@@ -149,6 +154,10 @@ def _hole_filler(system: Any) -> FeatureKNN2D | None:
         return None
     fill = FeatureKNN2D(system.frontend, system.device)
     fill.anchors, fill.anchor_classes = feats.float(), classes.to(feats.device)
+    mean = keyframe_feature_mean(system.state) if centre else None
+    if mean is not None:
+        fill.centre = mean.to(fill.anchors)
+        fill.anchors = fill.anchors - fill.centre
     return fill
 
 
@@ -169,6 +178,7 @@ def readout_settings(cfg: Any) -> dict[str, Any]:
         "band_samples": int(option(cfg, "segmentation.band_samples")),
         "band": option(cfg, "segmentation.band"),
         "hole_stride": int(option(cfg, "segmentation.hole_stride")),
+        "centre": str(option(cfg, "segmentation.centre", "none")),
     }
 
 
@@ -187,7 +197,8 @@ def _readout(
     state = system.state
     view = dict(readout or {})
     view.pop("anchors", None)  # used when the heads were fitted (_snapshot)
-    fill = _hole_filler(system) if view.pop("holes", "map") == "front_end" else None
+    centre = str(view.pop("centre", "none")) == "all"
+    fill = _hole_filler(system, centre) if view.pop("holes", "map") == "front_end" else None
     lut = torch.tensor(
         [frames.classes.index(c) if c in frames.classes else -1 for c in snap.class_names] + [-1],
         dtype=torch.long,
@@ -370,10 +381,16 @@ def run_knn_2d(
     frames: EvalFrames,
     classes: Sequence[str],
     device: str | torch.device = "cpu",
+    centre: bool = False,
 ) -> MethodRun:
-    """The 2D baseline on the scored frames with ``frontend`` (a built FrontEnd)."""
+    """The 2D baseline on the scored frames with ``frontend`` (a built FrontEnd).
+
+    ``centre``: features less the clicked frames' mean feature (``feature_knn_2d_centred``).
+    """
     t0 = time.perf_counter()
     base = FeatureKNN2D(frontend, device)
-    base.set_clicks(list(clicks), lambda i: dataset[i].rgb, class_names=list(classes))
+    base.set_clicks(
+        list(clicks), lambda i: dataset[i].rgb, class_names=list(classes), centre=centre
+    )
     preds = {i: base.predict(frames.rgb[i]).numpy().astype(np.int16) for i in frames.frames}
     return MethodRun(preds, time.perf_counter() - t0, {"anchors": int(base.anchors.shape[0])})

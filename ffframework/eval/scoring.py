@@ -200,8 +200,9 @@ def margins(table: Mapping[str, Mapping[str, Any]], methods: Sequence[str]) -> d
         methods: The row names, in table order.
 
     Returns:
-        ``{"<fused row> - <baseline row>": points}`` for the ``feature_knn_2d`` row of the
-        same front-end, ``ilabel`` and ``no_features``, where both means are defined.
+        ``{"<fused row> - <baseline row>": points}`` for the ``feature_knn_2d`` and
+        ``feature_knn_2d_centred`` rows of the same front-end, ``ilabel`` and
+        ``no_features``, where both means are defined.
     """
     out: dict[str, float] = {}
     for m in methods:
@@ -209,7 +210,8 @@ def margins(table: Mapping[str, Mapping[str, Any]], methods: Sequence[str]) -> d
             continue
         fe = m[len("fused[") : m.index("]")]
         mine = mean_score(table[m].values())
-        for base in (method_name("feature_knn_2d", fe), "ilabel", "no_features"):
+        knn = [method_name(kind, fe) for kind in ("feature_knn_2d", "feature_knn_2d_centred")]
+        for base in (*knn, "ilabel", "no_features"):
             if base in table and mine is not None:
                 theirs = mean_score(table[base].values())
                 if theirs is not None:

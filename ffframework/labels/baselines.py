@@ -45,6 +45,8 @@ class FeatureKNN2D:
         class_names: Classes in id order (the order of first appearance in the clicks).
         anchors: ``(M, k)`` anchor features, one per click.
         anchor_classes: ``(M,)`` int64 class id of each anchor.
+        centre: ``(k,)`` subtracted from the anchors (already) and from every queried
+            feature before the cosine comparison, or None (raw features, the paper's).
     """
 
     name = "feature_knn_2d"
@@ -55,6 +57,7 @@ class FeatureKNN2D:
         self.class_names: list[str] = []
         self.anchors = torch.zeros(0, int(frontend.feature_dim))
         self.anchor_classes = torch.zeros(0, dtype=torch.long)
+        self.centre: Tensor | None = None
 
     @torch.no_grad()
     def feature_map(self, rgb: Tensor) -> Tensor:
@@ -68,6 +71,7 @@ class FeatureKNN2D:
         clicks: Sequence[Click],
         rgb_of_frame: Callable[[int], Tensor],
         class_names: Sequence[str] | None = None,
+        centre: bool = False,
     ) -> None:
         """Read one anchor per click from its frame's feature map (bilinear, at the click).
 
@@ -76,6 +80,8 @@ class FeatureKNN2D:
             rgb_of_frame: ``frame index -> (H, W, 3)`` image of that frame.
             class_names: Class order to use (must contain every click's class); by default
                 the order of first appearance.
+            centre: Compare features after subtracting the mean feature of the clicked
+                frames (:attr:`centre`); False: the paper's raw features.
         """
         names = list(class_names) if class_names is not None else []
         for c in clicks:
@@ -84,19 +90,25 @@ class FeatureKNN2D:
                     raise ValueError(f"feature_knn_2d: click class {c.cls!r} is not in {names}")
                 names.append(c.cls)
         self.class_names = names
-        anchors, classes = [], []
+        anchors, classes, fmaps = [], [], []
         by_frame: dict[int, list[Click]] = {}
         for c in clicks:
             by_frame.setdefault(c.frame, []).append(c)
         for frame, cs in by_frame.items():
             rgb = rgb_of_frame(frame)
             fmap = self.feature_map(rgb)
+            fmaps.append(fmap)
             uv = torch.tensor([[c.u, c.v] for c in cs], dtype=torch.float32, device=fmap.device)
             anchors.append(sample_features(fmap, uv, tuple(rgb.shape[:2])))
             classes += [names.index(c.cls) for c in cs]
         k = int(self.frontend.feature_dim)
         self.anchors = torch.cat(anchors) if anchors else torch.zeros(0, k, device=self.device)
         self.anchor_classes = torch.tensor(classes, dtype=torch.long, device=self.anchors.device)
+        self.centre = None
+        if centre and fmaps:
+            # the mean feature of the clicked frames: all the baseline has seen
+            self.centre = torch.cat([f.flatten(1) for f in fmaps], 1).mean(1)
+            self.anchors = self.anchors - self.centre
 
     @torch.no_grad()
     def predict(self, rgb: Tensor) -> Tensor:
@@ -105,6 +117,8 @@ class FeatureKNN2D:
         if self.anchors.shape[0] == 0:
             return torch.full((h, w), -1, dtype=torch.long)
         fmap = self.feature_map(rgb)  # (k, H', W')
+        if self.centre is not None:
+            fmap = fmap - self.centre.to(fmap)[:, None, None]
         a = F.normalize(self.anchors.float(), dim=1)  # (M, k)
         dots = torch.einsum("mk,khw->mhw", a, fmap)  # (M, H', W')
         # upsampling convention = frontends.sampling (cell centres at (j + 0.5) W / W')

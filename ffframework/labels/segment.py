@@ -29,12 +29,13 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F  # noqa: N812
-from torch import Tensor, nn
+from torch import Tensor
 
 from ffframework import geometry
 from ffframework.frontends.sampling import sample_features
 from ffframework.interfaces import Intrinsics, RenderOutput, SceneNetwork
 from ffframework.labels.heads import FeatureCosineHead, FeatureNNHead
+from ffframework.renderers.latent import split_decoder
 from ffframework.renderers.readout import READOUT_MODES, readout_view
 
 __all__ = [
@@ -42,6 +43,7 @@ __all__ = [
     "click_front_end_feature",
     "render_clicks",
     "refit_head",
+    "keyframe_feature_mean",
     "classify_view",
     "segment_view",
     "as_render_output",
@@ -129,16 +131,38 @@ def _front_end_anchors(
     return dataclasses.replace(out, feature=feats)
 
 
-def refit_head(head: Any, state: Any, anchors: str = "rendered") -> None:
+def keyframe_feature_mean(state: Any) -> Tensor | None:
+    """``(k,)`` mean front-end feature over every cell of the state's keyframes.
+
+    The point the map's decoded features shrink towards: the L2 feature loss fits the mean
+    of the targets first, and an under-fitted map decodes features pulled towards it.
+    None when no keyframe has features.
+    """
+    total: Tensor | None = None
+    cells = 0
+    for kf in state.keyframe_list():
+        if kf.features is None:
+            continue
+        flat = kf.features.float().flatten(1)  # (k, H' W')
+        total = flat.sum(1) if total is None else total + flat.sum(1)
+        cells += flat.shape[1]
+    return None if total is None or cells == 0 else total / cells
+
+
+def refit_head(head: Any, state: Any, anchors: str = "rendered", centre: bool = False) -> None:
     """Align ``head``'s classes with the state's and refit it on the clicks' current renders.
 
     ``anchors``: where the clicks' feature vectors come from (:func:`render_clicks`).
+    ``centre``: a feature head compares features after subtracting
+    :func:`keyframe_feature_mean` (its ``centre``; None without).
     """
     if hasattr(head, "sync_classes"):
         head.sync_classes(list(state.class_names))
     if not hasattr(head, "fit"):
         return
     uses_features = getattr(head, "uses", "feature") == "feature"
+    if uses_features and hasattr(head, "centre"):
+        head.centre = keyframe_feature_mean(state) if centre else None
     render, labels = render_clicks(state, features=uses_features, anchors=anchors)
     if render is not None:
         head.fit(render, labels)
@@ -173,19 +197,23 @@ def latent_classifier(head: Any, renderer: Any) -> Callable[[Tensor], Tensor] | 
     For a 1-NN cosine head (anchors ``a_m``) and a cosine classifier (weights ``w_c``) the
     class is ``argmax <G(x), v / |v|>`` (``|G(x)|`` is shared by all ``v``), and with
     ``G(x) = W x + b`` that is ``argmax <x, W^T v> + <b, v>``: the same class from the
-    ``h``-dim latent, up to float rounding (near ties may flip).
+    ``h``-dim latent, up to float rounding (near ties may flip). A head with a ``centre``
+    ``c`` compares ``G(x) - c``: the offset becomes ``<b - c, v>``. A decoder with hidden
+    layers (``decoder_hidden > 0``) is folded the same way through its last linear layer,
+    ``x`` then being what the layers before it output (``split_decoder``).
 
     Args:
         head: A label head.
-        renderer: The renderer (needs an ``nn.Linear`` decoder ``G``).
+        renderer: The renderer (needs a decoder ``G`` that ``split_decoder`` understands).
 
     Returns:
         A function ``(N, h)`` latent -> ``(N,)`` int64 class ids, or None when the head or
         the renderer is of another kind (a subclass that overrides ``predict`` included).
     """
-    g = getattr(renderer, "G", None)
-    if not isinstance(g, nn.Linear):
+    parts = split_decoder(getattr(renderer, "G", None))
+    if parts is None:
         return None
+    prefix, g = parts
     if type(head).predict is FeatureNNHead.predict:
         vecs, classes = head.anchors, head.anchor_classes.long()
     elif type(head).predict is FeatureCosineHead.predict:
@@ -198,13 +226,18 @@ def latent_classifier(head: Any, renderer: Any) -> Callable[[Tensor], Tensor] | 
     dev = g.weight.device
     v = F.normalize(vecs.float().to(dev), dim=1)  # (M, k)
     proj = v @ g.weight.float()  # (M, h): W^T v
-    offset = v @ g.bias.float() if g.bias is not None else v.new_zeros(v.shape[0])  # (M,)
+    bias = g.bias.float() if g.bias is not None else v.new_zeros(v.shape[1])
+    centre = getattr(head, "centre", None)
+    if centre is not None:
+        bias = bias - centre.to(bias)
+    offset = v @ bias  # (M,)
     classes = classes.to(dev)
 
     def predict(latent: Tensor) -> Tensor:
         if proj.shape[0] == 0:
             return torch.full((latent.shape[0],), -1, dtype=torch.long, device=latent.device)
-        return classes[torch.addmm(offset, latent.float(), proj.T).argmax(dim=1)]
+        x = latent.float() if prefix is None else prefix(latent.float())
+        return classes[torch.addmm(offset, x, proj.T).argmax(dim=1)]
 
     return predict
 

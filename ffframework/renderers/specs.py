@@ -36,10 +36,18 @@ class LatentRendererConfig(RendererConfig):
     """Config of :class:`ffframework.renderers.latent.LatentRenderer` (the paper's method).
 
     ``feature_dim`` (k) and ``latent_dim`` (h) are passed at build time (``assembly.py``);
-    ``seed`` seeds the initialisation of ``G``. The fields: :class:`RendererConfig`.
+    ``seed`` seeds the initialisation of ``G``. The fields: :class:`RendererConfig`, and
+
+    Attributes:
+        decoder_hidden: Width of a hidden layer of ``G`` (0: one linear layer, the paper's
+            Eq. 2; > 0: ``Linear -> ReLU -> Linear``, an ablation, docs/results.md).
+        decoder_skip: With ``decoder_hidden > 0``: the paper's linear ``G`` plus a
+            zero-initialised ``Linear -> ReLU -> Linear`` branch instead of a plain MLP.
     """
 
     _target_: str = "ffframework.renderers.latent.LatentRenderer"
+    decoder_hidden: int = 0
+    decoder_skip: bool = False
 
 
 @dataclass

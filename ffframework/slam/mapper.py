@@ -9,7 +9,8 @@ se(3) increments of the window's keyframe poses (the first keyframe is fixed) on
 * the geometric loss (``renderers.losses.geometric_loss``) of pixels drawn at full
   resolution by image active sampling (:mod:`ffframework.slam.active_sampling`),
 * the feature L2 loss (``renderers.losses.feature_loss``) at sparse feature-map cell
-  centres (``frontends.sampling.feature_cell_centres``, border cells skipped), also
+  centres (``frontends.sampling.feature_cell_centres``, border cells skipped; or at
+  bilinearly interpolated pixels, ``feature_targets=bilinear``), also
   where the sensor has no depth: those rays get no depth hint, so the renderer places
   its samples by the field's own density (hierarchical sampling),
 * the semantic cross-entropy at clicked pixels, cast from their keyframe with its
@@ -150,6 +151,29 @@ class Mapper:
             self._cell_cache[key] = (flat, centres[flat])
         return self._cell_cache[key]
 
+    def _feature_targets(self, kf: Keyframe, gen: torch.Generator) -> tuple[Tensor, Tensor]:
+        """Pixels ``(n, 2)`` and targets ``(n, k)`` of one frame's sparse feature supervision.
+
+        ``cells``: random valid cell centres with their own features (paper Sec. III-A:
+        supervision at feature-map resolution). ``bilinear``: uniform random pixels inside
+        the rectangle of valid cell centres, targets interpolated bilinearly (never
+        extrapolated past the outermost centres).
+        """
+        assert kf.features is not None
+        k, fh, fw = kf.features.shape
+        h, w = kf.hw
+        flat, centres = self._cells((fh, fw), (h, w))
+        n = min(self.cfg.feature_rays_per_frame, flat.numel())
+        dev = self.state.device
+        if self.cfg.feature_targets == "cells":
+            pick = torch.randint(flat.numel(), (n,), generator=gen, device=dev)
+            return centres[pick], kf.features.reshape(k, -1)[:, flat[pick]].T.float()
+        from ffframework.frontends.sampling import sample_features
+
+        lo, hi = centres.min(dim=0).values, centres.max(dim=0).values  # (2,) (u, v)
+        uv = lo + torch.rand((n, 2), generator=gen, device=dev) * (hi - lo)
+        return uv, sample_features(kf.features.float(), uv, (h, w))
+
     # ------------------------------------------------------------------ one step
 
     def _render(
@@ -224,17 +248,8 @@ class Mapper:
             for j, kf in enumerate(window):
                 if kf.features is None:
                     continue
-                k, fh, fw = kf.features.shape
                 h, w = kf.hw
-                flat, centres = self._cells((fh, fw), (h, w))
-                pick = torch.randint(
-                    flat.numel(),
-                    (min(cfg.feature_rays_per_frame, flat.numel()),),
-                    generator=gen,
-                    device=dev,
-                )
-                uvc = centres[pick]
-                target = kf.features.reshape(k, -1)[:, flat[pick]].T.float()
+                uvc, target = self._feature_targets(kf, gen)
                 r = (uvc[:, 1] - 0.5).round().long().clamp(0, h - 1)
                 c = (uvc[:, 0] - 0.5).round().long().clamp(0, w - 1)
                 fuv_l.append(uvc)

@@ -24,6 +24,10 @@ class MapperConfig:
         bootstrap_iterations: Steps on the first frame alone before tracking starts.
         rays_per_frame: Depth rays drawn per window frame (full resolution, active sampling).
         feature_rays_per_frame: Feature-map cells supervised per window frame.
+        feature_targets: Where the feature targets sit: ``cells`` (the paper: feature-map
+            cell centres, each target a cell's own feature) or ``bilinear`` (uniform random
+            pixels between the outermost valid cell centres, targets interpolated
+            bilinearly from the feature map; an ablation, docs/results.md).
         window: Frames per step: the current frame plus ``window - 1`` keyframes (iMAP:
             3 by loss + the newest + the current frame).
         lr: Adam learning rate of the network and renderer parameters; higher than
@@ -46,6 +50,7 @@ class MapperConfig:
     bootstrap_iterations: int = 100
     rays_per_frame: int = 200
     feature_rays_per_frame: int = 100
+    feature_targets: str = "cells"
     window: int = 5
     lr: float = 0.005
     pose_lr: float = 0.001
@@ -79,6 +84,11 @@ class MapperConfig:
             raise ValueError(
                 "mapper.feature_loss must be 'l2', 'cosine' or 'l2+cosine', "
                 f"got {self.feature_loss!r}"
+            )
+        if self.feature_targets not in ("cells", "bilinear"):
+            raise ValueError(
+                "mapper.feature_targets must be 'cells' or 'bilinear', "
+                f"got {self.feature_targets!r}"
             )
         if len(self.grid) != 2 or min(self.grid) < 1:
             raise ValueError(f"mapper.grid must be two positive ints, got {self.grid}")

@@ -274,6 +274,7 @@ class SystemSession(LiveSession):
     def _render_labels(self, depth: torch.Tensor, pose: torch.Tensor, intr: Any) -> np.ndarray:
         from ffframework.labels.segment import refit_head
         from ffframework.plugins import registry
+        from ffframework.plugins.settings import config_value
 
         st = self.system.state
         scene, renderer, _ = st.snapshot_map()
@@ -284,11 +285,13 @@ class SystemSession(LiveSession):
             far=st.far,
             class_names=list(st.class_names),
             active_clicks=st.active_clicks,
+            keyframe_list=st.keyframe_list,
         )
         head = registry.build_by_name(
             "label_head", self.head_name, feature_dim=int(self.system.renderer.feature_dim)
         )
-        refit_head(head, view)
+        centre = config_value(getattr(self.system, "cfg", None), "segmentation.centre")
+        refit_head(head, view, centre=str(centre) in ("map", "all"))
         return render_overlay_labels(
             head, scene, renderer, intr, pose, st.near, st.far, depth, self.overlay_width
         )

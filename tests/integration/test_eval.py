@@ -198,12 +198,14 @@ def test_exploration_scores_later_frames_and_instances_unseen_at_click_time(tmp_
         "dataset.generator.trajectory=explore",
         "dataset.generator.table_size=[1.2,0.7]",
         "frontend=random_projection",
-        "eval.methods=[feature_knn_2d]",
+        "eval.methods=[feature_knn_2d,feature_knn_2d_centred]",
         "eval.count=3",
         "eval.overlays=0",
     )
     entry = res["results"][0]
     m = entry["methods"]["feature_knn_2d[random_projection]"]
+    centred = entry["methods"]["feature_knn_2d_centred[random_projection]"]
+    assert centred["frames"] == m["frames"] and 0.0 <= centred["miou"] <= 1.0
     # scored on the second half of the 24-frame run only
     assert len(m["frames"]) == 3 and min(m["frames"]) >= 12, m["frames"]
     unseen = m["unseen"]
@@ -319,6 +321,7 @@ def test_score_run_scores_a_finished_run_for_its_metrics(tmp_path):
     assert set(out["per_class_iou"]) == set(system.state.class_names)
     assert (
         out["feature_knn_2d"]["scored_frames"] == out["scored_frames"]
+        and out["feature_knn_2d_centred"]["scored_frames"] == out["scored_frames"]
         and 0 not in out["scored_frames"]
     )
     assert len(list((tmp_path / "segmentation").glob("*.png"))) == len(out["scored_frames"])

@@ -79,3 +79,35 @@ def test_upsampled_dot_products_equal_classifying_upsampled_features():
 def test_no_clicks_abstains():
     base = FeatureKNN2D(PooledColour())
     assert (base.predict(_image()) == -1).all()
+
+
+class OffsetColour(PooledColour):
+    """Pooled colour on a large shared offset: raw cosines are all close to 1."""
+
+    feature_dim = 3
+
+    def forward(self, rgb):
+        return F.avg_pool2d(rgb, 4) + 4.0
+
+
+def test_centred_features_subtract_the_clicked_frames_mean():
+    img = torch.zeros(16, 24, 3)
+    img[:, :8] = torch.tensor([1.0, 1.0, 1.0])  # white
+    img[:, 8:16] = torch.tensor([1.0, 0.0, 0.0])  # red
+    img[:, 16:] = torch.tensor([0.25, 0.0, 0.0])  # dim red: red, not white
+    clicks = [Click(0, 4.0, 8.0, "white"), Click(0, 12.0, 8.0, "red")]
+    raw, centred = FeatureKNN2D(OffsetColour()), FeatureKNN2D(OffsetColour())
+    raw.set_clicks(clicks, {0: img}.__getitem__)
+    centred.set_clicks(clicks, {0: img}.__getitem__, centre=True)
+    assert raw.centre is None
+    mean = OffsetColour()(img.permute(2, 0, 1)[None])[0].flatten(1).mean(1)
+    torch.testing.assert_close(centred.centre, mean)
+    torch.testing.assert_close(centred.anchors, raw.anchors - mean)
+    truth = torch.zeros(16, 24, dtype=torch.long)
+    truth[:, 8:] = 1
+    # away from the region borders (bilinear upsampling mixes the cells there)
+    inner = torch.zeros(16, 24, dtype=torch.bool)
+    inner[:, [1, 2, 3, 4, 5, 6, 9, 10, 11, 12, 13, 14, 17, 18, 19, 20, 21, 22]] = True
+    assert bool((centred.predict(img)[inner] == truth[inner]).all())
+    # the raw cosine calls the dim red white: the shared offset dominates its direction
+    assert bool((raw.predict(img)[:, 17:23] == 0).all())

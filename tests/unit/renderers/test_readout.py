@@ -46,10 +46,17 @@ class BoxScene(SceneNetwork):
         raise NotImplementedError
 
 
-def _view(seed: int):
+def _view(seed: int, decoder_hidden: int = 0, decoder_skip: bool = False):
     scene = BoxScene(seed)
     renderer = LatentRenderer(
-        feature_dim=24, latent_dim=16, n_coarse=16, n_fine=8, sampling="depth_guided", seed=seed
+        feature_dim=24,
+        latent_dim=16,
+        decoder_hidden=decoder_hidden,
+        decoder_skip=decoder_skip,
+        n_coarse=16,
+        n_fine=8,
+        sampling="depth_guided",
+        seed=seed,
     )
     pose = torch.eye(4)
     full = render_frame(renderer, scene, INTR, pose, 0.1, 4.0)
@@ -59,7 +66,7 @@ def _view(seed: int):
     return scene, renderer, pose, depth
 
 
-def _heads(scene, renderer, pose, depth, seed):
+def _heads(scene, renderer, pose, depth, seed, centre=None):
     """Feature and semantic heads fitted on the full render of a few pixels."""
     g = torch.Generator().manual_seed(seed)
     ref = as_render_output(render_frame(renderer, scene, INTR, pose, 0.1, 4.0, depth=depth))
@@ -77,6 +84,7 @@ def _heads(scene, renderer, pose, depth, seed):
     for h in heads.values():
         for name in "abc":
             h.add_class(name)
+        h.centre = centre
         h.fit(click, labels)
     return heads
 
@@ -162,14 +170,29 @@ def test_no_depth_all_holes_and_latent_only():
     assert float(far["acc"].min()) > 0.99
 
 
-def test_latent_classifier_is_the_head_on_decoded_features():
-    scene, renderer, pose, depth = _view(TEST_SEED)
-    heads = _heads(scene, renderer, pose, depth, TEST_SEED)
+@pytest.mark.parametrize(
+    ("decoder_hidden", "decoder_skip"),
+    [(0, False), (12, False), (12, True)],
+    ids=["linear_G", "mlp_G", "skip_G"],
+)
+@pytest.mark.parametrize("centred", [False, True], ids=["raw", "centred"])
+def test_latent_classifier_is_the_head_on_decoded_features(decoder_hidden, decoder_skip, centred):
+    scene, renderer, pose, depth = _view(TEST_SEED, decoder_hidden, decoder_skip)
+    if decoder_skip:  # give the branch a say (it starts at zero)
+        with torch.no_grad():
+            renderer.G.out.weight[:, 16:].normal_(
+                0.0, 0.3, generator=torch.Generator().manual_seed(1)
+            )
     ref = as_render_output(render_frame(renderer, scene, INTR, pose, 0.1, 4.0, depth=depth))
+    centre = ref.feature.mean(0) if centred else None  # the view's mean decoded feature
+    heads = _heads(scene, renderer, pose, depth, TEST_SEED, centre)
     for name in ("nn", "cos"):
         fold = latent_classifier(heads[name], renderer)
         assert fold is not None
         assert_labels_agree(fold(ref.latent), heads[name].predict(ref))
+    if centred:  # the centre changes the labels (so the fold's offset was exercised)
+        raw = _heads(scene, renderer, pose, depth, TEST_SEED)["nn"].predict(ref)
+        assert label_agreement(raw, heads["nn"].predict(ref)) < 0.99
     assert latent_classifier(heads["sem"], renderer) is None
     assert latent_classifier(FeatureNNHead(24), renderer)(ref.latent).eq(-1).all()
 

@@ -7,7 +7,7 @@ from ffframework.encoders.fourier import FourierEncoder
 from ffframework.geometry import generate_rays, se3_exp
 from ffframework.interfaces import Intrinsics, Rays, Renderer
 from ffframework.plugins.registry import build_by_name
-from ffframework.renderers.latent import LatentRenderer
+from ffframework.renderers.latent import LatentRenderer, SkipDecoder, split_decoder
 from ffframework.renderers.losses import feature_loss, geometric_loss
 from ffframework.renderers.naive import NaiveRenderer
 from ffframework.scene.imap_mlp import ImapMLP
@@ -25,6 +25,43 @@ def test_registry_builds_and_scene_feature_dim(name):
         assert isinstance(r.G, torch.nn.Linear) and (r.G.in_features, r.G.out_features) == (16, 8)
         assert any(p is r.G.weight for p in r.parameters())
     assert LatentRenderer(feature_dim=0, latent_dim=16).scene_feature_dim == 0
+
+
+def test_decoder_hidden_makes_G_a_small_mlp():
+    r = build_by_name(
+        "renderer",
+        "latent",
+        {"n_coarse": 4, "n_fine": 2, "decoder_hidden": 12},
+        **renderer_kwargs(),
+    )
+    assert isinstance(r.G, torch.nn.Sequential)
+    assert [type(m) for m in r.G] == [torch.nn.Linear, torch.nn.ReLU, torch.nn.Linear]
+    assert (r.G[0].in_features, r.G[0].out_features, r.G[2].out_features) == (16, 12, 8)
+    latent = torch.randn(5, 16)
+    expected = r.G[2](torch.relu(r.G[0](latent)))
+    torch.testing.assert_close(r.decode(latent), expected)
+    assert r.decode(latent).shape == (5, 8)
+    with pytest.raises(ValueError, match="decoder_hidden"):
+        LatentRenderer(feature_dim=8, latent_dim=16, decoder_hidden=-1)
+
+
+def test_skip_decoder_starts_as_the_linear_G():
+    linear = LatentRenderer(feature_dim=8, latent_dim=16, seed=3)
+    skip = LatentRenderer(
+        feature_dim=8, latent_dim=16, decoder_hidden=12, decoder_skip=True, seed=3
+    )
+    assert isinstance(skip.G, SkipDecoder) and skip.G.out.in_features == 16 + 12
+    latent = torch.randn(5, 16)
+    # same seed: the linear part is the paper's G, the branch adds nothing yet
+    torch.testing.assert_close(skip.decode(latent), linear.decode(latent))
+    with torch.no_grad():
+        skip.G.out.weight[:, 16:].fill_(0.5)
+    branch = 0.5 * torch.relu(skip.G.hidden(latent)).sum(-1, keepdim=True)
+    torch.testing.assert_close(skip.decode(latent), linear.decode(latent) + branch)
+    prefix, last = split_decoder(skip.G)
+    torch.testing.assert_close(last(prefix(latent)), skip.decode(latent))
+    assert split_decoder(linear.G) == (None, linear.G)
+    assert split_decoder(torch.nn.Tanh()) is None
 
 
 @pytest.mark.parametrize("sampling", MODES)

@@ -177,3 +177,41 @@ def test_feature_channels_must_match():
 def test_bad_config(kw, msg):
     with pytest.raises(ValueError, match=msg):
         MapperConfig(**kw)
+
+
+def test_bad_feature_targets_name():
+    with pytest.raises(ValueError, match="feature_targets"):
+        MapperConfig(feature_targets="pixels")
+
+
+@pytest.mark.parametrize("kind", ["cells", "bilinear"])
+def test_feature_targets_match_the_feature_map(kind):
+    # a feature map linear in the pixel coordinates: its bilinear interpolation is exact,
+    # so every target must equal the linear function at its pixel
+    st, _ = _setup(feature_targets=kind, feature_rays_per_frame=20)
+    mapper = Mapper(
+        st,
+        EveryNKeyframePolicy(n=2),
+        MapperConfig(feature_targets=kind, feature_rays_per_frame=20),
+        ignore_border=(1, 1),
+    )
+    fh, fw = 6, 8
+    frame = room_frame(0, look_pose(0, 0, 0))
+    h, w = frame.depth.shape
+    v = (torch.arange(fh, dtype=torch.float32) + 0.5) * (h / fh)
+    u = (torch.arange(fw, dtype=torch.float32) + 0.5) * (w / fw)
+    vv, uu = torch.meshgrid(v, u, indexing="ij")
+    coef = torch.randn(K, 3, generator=torch.Generator().manual_seed(TEST_SEED))
+    fmap = coef[:, :1, None] * uu + coef[:, 1:2, None] * vv + coef[:, 2:, None]  # (K, fh, fw)
+    kf = st.add_keyframe(frame, look_pose(0, 0, 0), fmap)
+    uv, target = mapper._feature_targets(kf, torch.Generator().manual_seed(TEST_SEED))
+    assert uv.shape == (20, 2) and target.shape == (20, K)
+    # inside the rectangle of the centres of the cells that are not in the ignored border
+    lo, hi = torch.stack([u[1], v[1]]) - 1e-4, torch.stack([u[-2], v[-2]]) + 1e-4
+    assert bool((uv >= lo).all()) and bool((uv <= hi).all())
+    expected = uv[:, :1] * coef[:, 0] + uv[:, 1:] * coef[:, 1] + coef[:, 2]
+    # keyframes may store features in half precision: compare at its resolution
+    torch.testing.assert_close(target, expected, rtol=2e-3, atol=1e-2)
+    on_centres = torch.isclose(uv[:, :1], u).any(1) & torch.isclose(uv[:, 1:], v).any(1)
+    # cell targets sit on centres; bilinear ones (almost surely) do not
+    assert bool(on_centres.all()) if kind == "cells" else not bool(on_centres.any())

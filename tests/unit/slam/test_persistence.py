@@ -279,3 +279,27 @@ def test_resume_keeps_the_records_of_skipped_and_lost_frames(tmp_path):
     bad["skipped_frames"] = [{"frame": "three", "reason": 1}]
     with pytest.raises(persistence.MapFormatError, match="skipped_frames"):
         persistence.validate_payload(bad, path)
+
+
+@pytest.mark.parametrize("skip", [False, True], ids=["mlp_G", "skip_G"])
+def test_a_map_with_a_hidden_layer_in_G_loads_as_it_was_saved(tmp_path, skip):
+    from ffframework.mapfile.saved import load_saved_map
+    from ffframework.plugins import registry
+    from ffframework.renderers.latent import SkipDecoder
+
+    renderer = registry.config_for(
+        "renderer",
+        "latent",
+        {"n_coarse": 12, "n_fine": 6, "sampling": "depth_guided", "decoder_hidden": 6,
+         "decoder_skip": skip},
+    )  # fmt: skip
+    system = _run(3, renderer=renderer)
+    assert isinstance(system.state.renderer.G, SkipDecoder if skip else torch.nn.Sequential)
+    path = save_system(system, tmp_path / "map.pt")
+    loaded = load_saved_map(path)
+    assert type(loaded.renderer.G) is type(system.state.renderer.G)
+    latent = torch.randn(4, system.state.renderer.latent_dim)
+    with torch.no_grad():
+        torch.testing.assert_close(
+            loaded.renderer.decode(latent), system.state.renderer.decode(latent)
+        )
