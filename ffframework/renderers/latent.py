@@ -73,7 +73,7 @@ def split_decoder(g: nn.Module | None) -> tuple[Any, nn.Linear] | None:
 
 
 class LatentRenderer(VolumeRenderer):
-    """Render the ``h``-dim latent, then decode it per ray with ``G = nn.Linear(h, k)``.
+    """Render the ``h``-dim latent, then decode it per ray with ``G`` (Eq. 2: ``Linear(h, k)``).
 
     Args:
         feature_dim: ``k``, decoded feature size (0 = geometry only, no ``G``).
