@@ -27,10 +27,10 @@ renderer:
   n_coarse: 8
   n_fine: 4
   sampling: depth_guided   # fine samples in a band around the measured depth (hierarchical elsewhere)
-  # G as Linear(h, 256) -> ReLU -> Linear(256, k) instead of the paper's one linear layer:
-  # measured on the real shelf (+4.2 mIoU, 3 seeds), level on the synthetic scenes
-  # (docs/results.md, "Decoder, targets and centring"). preset=paper: 0.
-  decoder_hidden: 256
+  # G stays the paper's one linear layer (decoder_hidden: 0). renderer.decoder_hidden=256
+  # (Linear -> ReLU -> Linear) wins 4 points on the real shelf but loses 1.6 on the demo and
+  # makes the synthetic test scenes' scores fragile (docs/results.md, "Decoder, targets and
+  # centring"): an option for real data, not the default.
 
 hydra:
   job:

@@ -264,7 +264,7 @@ def test_the_fast_preset_shrinks_the_map_and_keeps_the_rest(run_cfg):
     assert fast.scene.hidden_dim == 64 and fast.encoder._target_.endswith("FourierEncoder")
     assert (fast.mapper.iterations, fast.mapper.window) == (5, 3)
     assert (fast.mapper.rays_per_frame, fast.mapper.feature_rays_per_frame) == (100, 50)
-    assert fast.renderer.decoder_hidden == 0 and run_cfg.renderer.decoder_hidden == 256
+    assert fast.renderer.decoder_hidden == 0 and run_cfg.renderer.decoder_hidden == 0
     # what the preset does not name stays at the defaults of conf/run.yaml
     assert fast.tracker._target_ == run_cfg.tracker._target_
     assert fast.renderer.n_coarse == run_cfg.renderer.n_coarse
