@@ -156,8 +156,7 @@ def _hole_filler(system: Any, centre: bool = False) -> FeatureKNN2D | None:
     fill.anchors, fill.anchor_classes = feats.float(), classes.to(feats.device)
     mean = keyframe_feature_mean(system.state) if centre else None
     if mean is not None:
-        fill.centre = mean.to(fill.anchors)
-        fill.anchors = fill.anchors - fill.centre
+        fill.centre_on(mean)
     return fill
 
 

@@ -107,8 +107,12 @@ class FeatureKNN2D:
         self.centre = None
         if centre and fmaps:
             # the mean feature of the clicked frames: all the baseline has seen
-            self.centre = torch.cat([f.flatten(1) for f in fmaps], 1).mean(1)
-            self.anchors = self.anchors - self.centre
+            self.centre_on(torch.cat([f.flatten(1) for f in fmaps], 1).mean(1))
+
+    def centre_on(self, mean: Tensor) -> None:
+        """Compare features less ``mean`` ``(k,)`` from now on (the anchors are shifted now)."""
+        self.centre = mean.to(self.anchors)
+        self.anchors = self.anchors - self.centre
 
     @torch.no_grad()
     def predict(self, rgb: Tensor) -> Tensor:

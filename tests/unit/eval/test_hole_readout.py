@@ -116,6 +116,8 @@ def test_centred_holes_compare_features_less_the_keyframes_mean():
     mean = torch.tensor([0.5, 0.5, 0.0, 0.0, 0.0, 0.0])  # half the cells e0, half e1
     torch.testing.assert_close(centred.centre, mean)
     torch.testing.assert_close(centred.anchors, raw.anchors - mean)
-    # centring keeps the left/right split of this front-end (away from the split itself)
-    sides = [0, 1, 2, 3, 4, 5, 10, 11, 12, 13, 14, 15]
-    assert torch.equal(centred.predict(rgb)[:, sides], raw.predict(rgb)[:, sides])
+    # centring keeps the left/right split of this front-end (away from the split itself):
+    # class 0 ("left") on the left, 1 ("right") on the right, with and without the centre
+    for fill in (raw, centred):
+        labels = fill.predict(rgb)
+        assert bool((labels[:, :6] == 0).all()) and bool((labels[:, 10:] == 1).all())
