@@ -17,7 +17,7 @@ from typing import Any
 from ffframework.eval.clicks import SceneClicks
 from ffframework.eval.frames import EvalFrames
 from ffframework.eval.options import as_list, option, plain
-from ffframework.eval.runner import MethodRun, frontend_name, run_fused, run_knn_2d
+from ffframework.eval.runner import MethodRun, frontend_name, run_fused, run_knn_2d_variants
 from ffframework.plugins import registry
 
 __all__ = [
@@ -155,26 +155,30 @@ def run_methods(
             for h, r in fused.items():
                 runs[method_name("fused", fe, h)] = r
         frontend = getattr(system, "frontend", None)
-        for kind in ("feature_knn_2d", "feature_knn_2d_centred"):
-            if kind not in methods:
-                continue
-            if frontend is None:  # built once for both kinds
+        kinds = [k for k in ("feature_knn_2d", "feature_knn_2d_centred") if k in methods]
+        if kinds:
+            if frontend is None:
                 frontend = registry.build("frontend", registry.config_for("frontend", fe))
             dev = str(option(cfg, "device", "cpu"))
-            centre = kind == "feature_knn_2d_centred"
-            knn = run_knn_2d(frontend, dataset, clicks.clicks, frames, clicks.classes, dev, centre)
+            # one front-end pass over the scored frames feeds the raw and the centred one
+            centres = [k == "feature_knn_2d_centred" for k in kinds]
+            knn = run_knn_2d_variants(
+                frontend, dataset, clicks.clicks, frames, clicks.classes, dev, centres
+            )
             if clicks.split is not None:
-                before = run_knn_2d(
+                before = run_knn_2d_variants(
                     frontend,
                     dataset,
                     clicks.coverage_clicks,
                     frames,
                     clicks.coverage_classes,
                     dev,
-                    centre,
+                    centres,
                 )
-                knn.snapshots["before_part"] = before.preds
-            runs[method_name(kind, fe)] = knn
+                for c in centres:
+                    knn[c].snapshots["before_part"] = before[c].preds
+            for kind, c in zip(kinds, centres, strict=True):
+                runs[method_name(kind, fe)] = knn[c]
         del system, frontend  # free this front-end's map before the next one is built
     # The feature-free baselines: the same system with the front-end off, read out by the
     # semantic head trained from the clicks alone.

@@ -43,7 +43,7 @@ from ffframework.eval.masks import subset_masks
 from ffframework.eval.methods import DEFAULT_HEAD, frontend_names, requested_heads, run_methods
 from ffframework.eval.options import option, plain
 from ffframework.eval.report import fmt_pct, overlay_panel, results_table, write_results
-from ffframework.eval.runner import MethodRun, build_head, readout_heads, run_knn_2d
+from ffframework.eval.runner import MethodRun, build_head, readout_heads, run_knn_2d_variants
 from ffframework.eval.scoring import (
     brief,
     margins,
@@ -394,15 +394,12 @@ def score_run(
     out: dict[str, Any] = {"head": head, **brief(score_predictions(frames, preds[head]).to_dict())}
     panels: dict[str, dict[int, np.ndarray]] = {f"fused/{head}": preds[head]}
     if knn and getattr(system, "frontend", None) is not None:
-        base = run_knn_2d(
-            system.frontend, dataset, clicks, frames, classes, device=str(system.device)
+        knn = run_knn_2d_variants(
+            system.frontend, dataset, clicks, frames, classes, str(system.device), (False, True)
         )
-        out["feature_knn_2d"] = brief(score_predictions(frames, base.preds).to_dict())
-        panels["feature_knn_2d"] = base.preds
-        centred = run_knn_2d(
-            system.frontend, dataset, clicks, frames, classes, str(system.device), centre=True
-        )
-        out["feature_knn_2d_centred"] = brief(score_predictions(frames, centred.preds).to_dict())
+        out["feature_knn_2d"] = brief(score_predictions(frames, knn[False].preds).to_dict())
+        panels["feature_knn_2d"] = knn[False].preds
+        out["feature_knn_2d_centred"] = brief(score_predictions(frames, knn[True].preds).to_dict())
     if out_dir is not None:
         seg = Path(out_dir) / "segmentation"
         for i in frames.frames:

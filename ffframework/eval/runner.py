@@ -36,7 +36,7 @@ from ffframework.renderers.readout import measured_mask
 __all__ = [
     "MethodRun",
     "run_fused",
-    "run_knn_2d",
+    "run_knn_2d_variants",
     "system_config",
     "build_head",
     "readout_heads",
@@ -131,8 +131,9 @@ def _snapshot(
     """
     anchors = str((readout or {}).get("anchors", "rendered"))
     centre = str((readout or {}).get("centre", "none")) in ("map", "all")
+    mean = keyframe_feature_mean(system.state) if centre else None  # once for every head
     for head in heads.values():
-        refit_head(head, system.state, anchors, centre=centre)
+        refit_head(head, system.state, anchors, centre=centre, feature_mean=mean)
     scene, renderer, _ = system.state.snapshot_map()
     return _MapSnapshot(scene, renderer, dict(heads), list(system.state.class_names))
 
@@ -373,23 +374,52 @@ def run_fused(
     return out, system
 
 
-def run_knn_2d(
+def run_knn_2d_variants(
     frontend: Any,
     dataset: Sequence,
     clicks: Sequence[Click],
     frames: EvalFrames,
     classes: Sequence[str],
     device: str | torch.device = "cpu",
-    centre: bool = False,
-) -> MethodRun:
-    """The 2D baseline on the scored frames with ``frontend`` (a built FrontEnd).
+    centres: Sequence[bool] = (False, True),
+) -> dict[bool, MethodRun]:
+    """The raw and/or centred 2D baselines from one front-end pass over the scored frames.
 
-    ``centre``: features less the clicked frames' mean feature (``feature_knn_2d_centred``).
+    Args:
+        frontend: A built FrontEnd.
+        dataset: The scene's frames (the clicked frames are read from it).
+        clicks: The clicks.
+        frames: The scored frames.
+        classes: Class order.
+        device: Where the front-end runs.
+        centres: Which variants: False = ``feature_knn_2d``, True = ``feature_knn_2d_centred``.
+
+    Returns:
+        ``centre -> MethodRun``; each run's ``wall_s`` counts the shared front-end passes
+        and its own classification, i.e. what it would cost alone.
     """
     t0 = time.perf_counter()
-    base = FeatureKNN2D(frontend, device)
-    base.set_clicks(
-        list(clicks), lambda i: dataset[i].rgb, class_names=list(classes), centre=centre
-    )
-    preds = {i: base.predict(frames.rgb[i]).numpy().astype(np.int16) for i in frames.frames}
-    return MethodRun(preds, time.perf_counter() - t0, {"anchors": int(base.anchors.shape[0])})
+    raw = FeatureKNN2D(frontend, device)
+    raw.set_clicks(list(clicks), lambda i: dataset[i].rgb, class_names=list(classes))
+    # without a click there is nothing to centre on: both variants label nothing
+    bases = {
+        c: (raw.centred_copy() if c and raw.clicked_mean is not None else raw)
+        for c in dict.fromkeys(centres)
+    }
+    shared = time.perf_counter() - t0
+    own = dict.fromkeys(bases, 0.0)
+    preds: dict[bool, dict[int, np.ndarray]] = {c: {} for c in bases}
+    for i in frames.frames:
+        rgb = frames.rgb[i]
+        t1 = time.perf_counter()
+        fmap = raw.feature_map(rgb)
+        shared += time.perf_counter() - t1
+        for c, base in bases.items():
+            t1 = time.perf_counter()
+            ids = base.classify_map(fmap, (int(rgb.shape[0]), int(rgb.shape[1])))
+            preds[c][i] = ids.numpy().astype(np.int16)
+            own[c] += time.perf_counter() - t1
+    return {
+        c: MethodRun(preds[c], shared + own[c], {"anchors": int(base.anchors.shape[0])})
+        for c, base in bases.items()
+    }

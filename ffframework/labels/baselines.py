@@ -47,6 +47,8 @@ class FeatureKNN2D:
         anchor_classes: ``(M,)`` int64 class id of each anchor.
         centre: ``(k,)`` subtracted from the anchors (already) and from every queried
             feature before the cosine comparison, or None (raw features, the paper's).
+        clicked_mean: ``(k,)`` mean feature of the clicked frames (what :meth:`set_clicks`
+            centres on), or None before any click.
     """
 
     name = "feature_knn_2d"
@@ -58,6 +60,7 @@ class FeatureKNN2D:
         self.anchors = torch.zeros(0, int(frontend.feature_dim))
         self.anchor_classes = torch.zeros(0, dtype=torch.long)
         self.centre: Tensor | None = None
+        self.clicked_mean: Tensor | None = None
 
     @torch.no_grad()
     def feature_map(self, rgb: Tensor) -> Tensor:
@@ -105,9 +108,20 @@ class FeatureKNN2D:
         self.anchors = torch.cat(anchors) if anchors else torch.zeros(0, k, device=self.device)
         self.anchor_classes = torch.tensor(classes, dtype=torch.long, device=self.anchors.device)
         self.centre = None
-        if centre and fmaps:
-            # the mean feature of the clicked frames: all the baseline has seen
-            self.centre_on(torch.cat([f.flatten(1) for f in fmaps], 1).mean(1))
+        # the mean feature of the clicked frames: all the baseline has seen
+        self.clicked_mean = torch.cat([f.flatten(1) for f in fmaps], 1).mean(1) if fmaps else None
+        if centre and self.clicked_mean is not None:
+            self.centre_on(self.clicked_mean)
+
+    def centred_copy(self) -> FeatureKNN2D:
+        """A baseline with the same front-end and clicks, centred on :attr:`clicked_mean`."""
+        if self.centre is not None or self.clicked_mean is None:
+            raise ValueError("feature_knn_2d: centred_copy needs raw anchors from set_clicks")
+        other = FeatureKNN2D.__new__(FeatureKNN2D)
+        other.__dict__.update(self.__dict__)
+        other.anchors = self.anchors.clone()
+        other.centre_on(self.clicked_mean)
+        return other
 
     def centre_on(self, mean: Tensor) -> None:
         """Compare features less ``mean`` ``(k,)`` from now on (the anchors are shifted now)."""
@@ -120,7 +134,20 @@ class FeatureKNN2D:
         h, w = int(rgb.shape[0]), int(rgb.shape[1])
         if self.anchors.shape[0] == 0:
             return torch.full((h, w), -1, dtype=torch.long)
-        fmap = self.feature_map(rgb)  # (k, H', W')
+        return self.classify_map(self.feature_map(rgb), (h, w))
+
+    @torch.no_grad()
+    def classify_map(self, fmap: Tensor, hw: tuple[int, int]) -> Tensor:
+        """``(H, W)`` int64 class per pixel of an image whose front-end map is ``fmap``.
+
+        Args:
+            fmap: ``(k, H', W')`` front-end map (:meth:`feature_map`), shared by several
+                baselines of one image (raw and centred).
+            hw: ``(H, W)``, the image's size.
+        """
+        h, w = hw
+        if self.anchors.shape[0] == 0:
+            return torch.full((h, w), -1, dtype=torch.long)
         if self.centre is not None:
             fmap = fmap - self.centre.to(fmap)[:, None, None]
         a = F.normalize(self.anchors.float(), dim=1)  # (M, k)

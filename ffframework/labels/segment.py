@@ -149,12 +149,19 @@ def keyframe_feature_mean(state: Any) -> Tensor | None:
     return None if total is None or cells == 0 else total / cells
 
 
-def refit_head(head: Any, state: Any, anchors: str = "rendered", centre: bool = False) -> None:
+def refit_head(
+    head: Any,
+    state: Any,
+    anchors: str = "rendered",
+    centre: bool = False,
+    feature_mean: Tensor | None = None,
+) -> None:
     """Align ``head``'s classes with the state's and refit it on the clicks' current renders.
 
     ``anchors``: where the clicks' feature vectors come from (:func:`render_clicks`).
     ``centre``: a feature head compares features after subtracting
-    :func:`keyframe_feature_mean` (its ``centre``; None without).
+    :func:`keyframe_feature_mean` (its ``centre``; None without); ``feature_mean`` is that
+    mean when the caller has it already (several heads refitted on one state).
     """
     if hasattr(head, "sync_classes"):
         head.sync_classes(list(state.class_names))
@@ -162,7 +169,10 @@ def refit_head(head: Any, state: Any, anchors: str = "rendered", centre: bool = 
         return
     uses_features = getattr(head, "uses", "feature") == "feature"
     if uses_features and hasattr(head, "centre"):
-        head.centre = keyframe_feature_mean(state) if centre else None
+        if not centre:
+            head.centre = None
+        else:
+            head.centre = feature_mean if feature_mean is not None else keyframe_feature_mean(state)
     render, labels = render_clicks(state, features=uses_features, anchors=anchors)
     if render is not None:
         head.fit(render, labels)

@@ -1,5 +1,6 @@
 """feature_knn_2d: anchors read bilinearly at the clicks, full-resolution 1-NN cosine labels."""
 
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -111,3 +112,35 @@ def test_centred_features_subtract_the_clicked_frames_mean():
     assert bool((centred.predict(img)[inner] == truth[inner]).all())
     # the raw cosine calls the dim red white: the shared offset dominates its direction
     assert bool((raw.predict(img)[:, 17:23] == 0).all())
+
+
+def test_centred_copy_and_one_pass_variants_match_separate_baselines():
+    from ffframework.eval.runner import run_knn_2d_variants
+
+    img = torch.zeros(16, 24, 3)
+    img[:, :8] = torch.tensor([1.0, 1.0, 1.0])
+    img[:, 8:16] = torch.tensor([1.0, 0.0, 0.0])
+    img[:, 16:] = torch.tensor([0.25, 0.0, 0.0])
+    clicks = [Click(0, 4.0, 8.0, "white"), Click(0, 12.0, 8.0, "red")]
+    raw, centred = FeatureKNN2D(OffsetColour()), FeatureKNN2D(OffsetColour())
+    raw.set_clicks(clicks, {0: img}.__getitem__)
+    centred.set_clicks(clicks, {0: img}.__getitem__, centre=True)
+    copy = raw.centred_copy()
+    assert raw.centre is None  # the original stays raw
+    torch.testing.assert_close(copy.anchors, centred.anchors)
+    assert torch.equal(copy.predict(img), centred.predict(img))
+    with pytest.raises(ValueError, match="raw anchors"):
+        copy.centred_copy()
+
+    class Frames:  # the two EvalFrames fields the runner reads
+        frames = [0]
+        rgb = {0: img}
+
+    class Item:
+        rgb = img
+
+    runs = run_knn_2d_variants(OffsetColour(), [Item()], clicks, Frames(), ["white", "red"])
+    assert set(runs) == {False, True}
+    assert torch.equal(torch.from_numpy(runs[False].preds[0]).long(), raw.predict(img))
+    assert torch.equal(torch.from_numpy(runs[True].preds[0]).long(), centred.predict(img))
+    assert runs[True].wall_s > 0 and runs[False].info == {"anchors": 2}
