@@ -51,6 +51,8 @@ from ffframework.renderers.sampling import depth_band_samples, sample_pdf, strat
 from ffframework.renderers.specs import RendererConfig
 
 SAMPLING_MODES = ("hierarchical", "stratified", "depth_guided")
+#: What the feature loss may train (:class:`ffframework.renderers.specs.RendererConfig`).
+FEATURE_GRADIENTS = ("shared", "no_weights", "decoder_only")
 
 
 def _blend(w: Tensor, values: Tensor) -> Tensor:
@@ -87,6 +89,9 @@ class VolumeRenderer(Renderer, abc.ABC):
         last_delta: ``"inf"`` (open last interval, NeRF/iMAP) or ``"far"`` (ends at ``far``).
         depth_band: Half-width (metres) of the depth-guided band around the measured depth.
         seed: Seed of any parameter initialisation.
+        feature_gradient: ``"shared"``, ``"no_weights"`` or ``"decoder_only"``: which
+            gradients of the rendered latent reach the scene network (see
+            :class:`ffframework.renderers.specs.RendererConfig`).
     """
 
     def __init__(
@@ -99,6 +104,7 @@ class VolumeRenderer(Renderer, abc.ABC):
         last_delta: str = _DEFAULTS.last_delta,
         depth_band: float = _DEFAULTS.depth_band,
         seed: int | None = _DEFAULTS.seed,
+        feature_gradient: str = _DEFAULTS.feature_gradient,
     ) -> None:
         super().__init__()
         name = type(self).__name__
@@ -116,6 +122,11 @@ class VolumeRenderer(Renderer, abc.ABC):
             raise ValueError(f"{name}: unknown last_delta {last_delta!r}; choose 'inf' or 'far'")
         if not depth_band > 0:
             raise ValueError(f"{name}: depth_band must be positive, got {depth_band}")
+        if feature_gradient not in FEATURE_GRADIENTS:
+            raise ValueError(
+                f"{name}: unknown feature_gradient {feature_gradient!r}; "
+                f"choose from {FEATURE_GRADIENTS}"
+            )
         self.feature_dim = int(feature_dim)
         self.latent_dim = int(latent_dim)
         self.n_coarse = int(n_coarse)
@@ -124,6 +135,7 @@ class VolumeRenderer(Renderer, abc.ABC):
         self.last_delta = last_delta
         self.depth_band = float(depth_band)
         self.seed = seed
+        self.feature_gradient = feature_gradient
 
     @property
     def n_samples(self) -> int:
@@ -328,16 +340,26 @@ class VolumeRenderer(Renderer, abc.ABC):
             w_eval = torch.where(empty, torch.full_like(w_eval, 1.0 / w_eval.shape[1]), w_eval)
         w_parts = list(w_eval.split(sizes, dim=-1))
 
-        def blend(attr: str) -> Tensor | None:
+        def blend(attr: str, detach_w: bool = False, detach_v: bool = False) -> Tensor | None:
             vals = [getattr(p, attr) for p in parts_out]
             if any(v is None for v in vals):
                 return None
-            total = _blend(w_parts[0], vals[0])
-            for w, v in zip(w_parts[1:], vals[1:], strict=True):
+            ws = [w.detach() for w in w_parts] if detach_w else w_parts
+            vals = [v.detach() for v in vals] if detach_v else vals
+            total = _blend(ws[0], vals[0])
+            for w, v in zip(ws[1:], vals[1:], strict=True):
                 total = total + _blend(w, v)
             return total
 
-        latent = blend("latent") if features else None
+        # the feature loss's stop-gradient ablation: its gradient reaches G always, the
+        # density (through the weights) only when "shared", the per-sample latents unless
+        # "decoder_only"
+        grad = self.feature_gradient
+        latent = (
+            blend("latent", detach_w=grad != "shared", detach_v=grad == "decoder_only")
+            if features
+            else None
+        )
         feature = (
             self.decode(latent)
             if (decode and features and latent is not None and self.feature_dim)
@@ -391,4 +413,9 @@ class VolumeRenderer(Renderer, abc.ABC):
             f"feature_dim={self.feature_dim}, scene_feature_dim={self.scene_feature_dim}, "
             f"samples={self.n_coarse}+{self.n_fine}, sampling={self.sampling}, "
             f"last_delta={self.last_delta}"
+            + (
+                ""
+                if self.feature_gradient == "shared"
+                else f", feature_gradient={self.feature_gradient}"
+            )
         )

@@ -59,7 +59,7 @@ def geometric_loss(
 
 
 #: Kinds of :func:`feature_loss`: the paper's L2, the cosine distance, or both summed.
-FEATURE_LOSSES = ("l2", "cosine", "l2+cosine")
+FEATURE_LOSSES = ("l2", "cosine", "l2+cosine", "l2_normalised")
 
 
 def feature_loss(
@@ -72,7 +72,9 @@ def feature_loss(
     one loss weight works for k = 64 or 1536. ``cosine``: mean over rows of
     ``1 - cos(pred, target)``, the distance the cosine readouts (``feature_nn``,
     ``feature_cosine``, the 2D baseline) compare features by, blind to each cell's
-    feature norm. ``l2+cosine``: their sum.
+    feature norm. ``l2+cosine``: their sum. ``l2_normalised``: ``l2`` against targets
+    rescaled to one common norm (the mean norm of the batch's targets, no gradient), so
+    every cell weighs alike, as with ``cosine``, at the scale the ``l2`` weight was set for.
 
     Args:
         pred: ``(N, k)`` rendered features.
@@ -102,6 +104,10 @@ def feature_loss(
         pred, target = pred[mask], target[mask]
     if kind == "l2":
         return F.mse_loss(pred, target)
+    if kind == "l2_normalised":
+        norms = target.norm(dim=1, keepdim=True)
+        unit = target / norms.clamp_min(1e-8)
+        return F.mse_loss(pred, unit * norms.mean().detach())
     cosine = (1 - F.cosine_similarity(pred, target, dim=1, eps=1e-8)).mean()
     return cosine if kind == "cosine" else F.mse_loss(pred, target) + cosine
 

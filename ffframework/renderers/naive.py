@@ -35,6 +35,11 @@ class NaiveRenderer(VolumeRenderer):
         **settings: Any,
     ) -> None:
         super().__init__(feature_dim, latent_dim, **settings)
+        if self.feature_gradient == "decoder_only":
+            raise ValueError(
+                "NaiveRenderer: feature_gradient='decoder_only' leaves the feature loss nothing "
+                "to train (naive rendering has no decoder G)"
+            )
         self.scene_feature_dim = self.feature_dim
 
     def decode(self, latent: Tensor) -> Tensor:

@@ -20,6 +20,11 @@ class RendererConfig:
         last_delta: ``inf`` (open last interval) | ``far``.
         depth_band: Half-width in metres of the depth-guided band.
         seed: Seed of the renderer's own parameters (if it has any).
+        feature_gradient: What the feature loss may train: ``shared`` (everything, the
+            paper's one network), ``no_weights`` (the rendering weights are detached in
+            the feature blend, so the feature loss cannot move the density, i.e. the
+            geometry) or ``decoder_only`` (the per-sample latents are detached too: the
+            features are a trained readout ``G`` of what geometry alone has learnt).
     """
 
     _target_: str = "???"  # OmegaConf's MISSING (not imported: `ffusion list` stays light)
@@ -29,6 +34,7 @@ class RendererConfig:
     last_delta: str = "inf"
     depth_band: float = 0.1
     seed: int = 0
+    feature_gradient: str = "shared"
 
 
 @dataclass

@@ -190,6 +190,16 @@ class Mapper:
             generator=gen,
         )
 
+    def feature_weight(self) -> float:
+        """The feature loss's weight now: ``feature_weight``, ramped over ``feature_warmup``.
+
+        With ``feature_warmup = N > 0`` step ``t`` (counted from 0, the bootstrap's steps
+        included) weighs ``feature_weight * min(1, (t + 1) / N)``.
+        """
+        warmup = self.cfg.feature_warmup
+        ramp = 1.0 if warmup <= 0 else min(1.0, (self._steps + 1) / warmup)
+        return self.cfg.feature_weight * ramp
+
     def step(self, window: list[Keyframe]) -> dict[str, float]:
         """One optimisation step on ``window``; returns the loss terms (floats).
 
@@ -270,7 +280,7 @@ class Mapper:
                         f"decodes {st.renderer.feature_dim}"
                     )
                 fout = self._render(fuv, intr_w[ffid], poses[ffid], fhint, True, gen)
-                terms["feature"] = cfg.feature_weight * losses.feature_loss(
+                terms["feature"] = self.feature_weight() * losses.feature_loss(
                     fout.feature, ftarget, kind=cfg.feature_loss
                 )
 

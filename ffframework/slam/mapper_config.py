@@ -36,9 +36,12 @@ class MapperConfig:
         depth_weight: Weight of the geometric loss.
         feature_weight: Weight of the feature loss. The L2 feature loss is a per-channel
             mean: x10 fits ``G`` in the few hundred steps a CPU run has (docs/results.md).
+        feature_warmup: Mapping steps (the bootstrap's included) over which the feature
+            weight ramps up linearly from 0 (0: constant from the first step, the paper; an
+            ablation of the weight's schedule, docs/results.md).
         feature_loss: ``l2`` (the paper), ``cosine`` (1 - cosine similarity, the distance
-            of the cosine readouts) or ``l2+cosine``
-            (:func:`ffframework.renderers.losses.feature_loss`).
+            of the cosine readouts), ``l2+cosine`` or ``l2_normalised`` (L2 against targets
+            rescaled to one common norm) (:func:`ffframework.renderers.losses.feature_loss`).
         semantic_weight: Weight of the semantic cross-entropy at clicks.
         colour_weight: Weight of the photometric loss (only when the scene renders colour).
         grid: ``[Gy, Gx]`` regions of image active sampling.
@@ -56,6 +59,7 @@ class MapperConfig:
     pose_lr: float = 0.001
     depth_weight: float = 1.0
     feature_weight: float = 10.0
+    feature_warmup: int = 0
     feature_loss: str = "l2"
     semantic_weight: float = 1.0
     colour_weight: float = 1.0
@@ -69,6 +73,7 @@ class MapperConfig:
             "bootstrap_iterations",
             "rays_per_frame",
             "feature_rays_per_frame",
+            "feature_warmup",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"mapper.{name} must be >= 0, got {getattr(self, name)}")
@@ -80,9 +85,9 @@ class MapperConfig:
             raise ValueError(
                 f"mapper: need lr > 0 and pose_lr >= 0, got lr={self.lr}, pose_lr={self.pose_lr}"
             )
-        if self.feature_loss not in ("l2", "cosine", "l2+cosine"):
+        if self.feature_loss not in ("l2", "cosine", "l2+cosine", "l2_normalised"):
             raise ValueError(
-                "mapper.feature_loss must be 'l2', 'cosine' or 'l2+cosine', "
+                "mapper.feature_loss must be 'l2', 'cosine', 'l2+cosine' or 'l2_normalised', "
                 f"got {self.feature_loss!r}"
             )
         if self.feature_targets not in ("cells", "bilinear"):

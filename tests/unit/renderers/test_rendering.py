@@ -210,6 +210,43 @@ def test_gradients_reach_network_renderer_and_camera_pose(cls):
         assert p.grad is not None and p.grad.abs().sum() > 0, name
 
 
+@pytest.mark.parametrize("mode", ["shared", "no_weights", "decoder_only"])
+def test_feature_gradient_modes_stop_the_feature_loss_where_they_say(mode):
+    r = LatentRenderer(feature_dim=8, latent_dim=16, n_coarse=8, n_fine=4, feature_gradient=mode)
+    scene = ImapMLP(
+        FourierEncoder(num_freqs=3), feature_dim=16, hidden_dim=16, density_activation="softplus"
+    )
+    rays = generate_rays(
+        torch.rand(30, 2) * 40, Intrinsics(50.0, 50.0, 20.0, 20.0, 40, 40), torch.eye(4)
+    )
+    out = r(scene, rays, 0.3, 4.0, generator=torch.Generator().manual_seed(0))
+    feature_loss(out.feature, torch.randn(30, 8)).backward()
+    grads = {n: p.grad for n, p in scene.named_parameters()}
+    trunk = [g for n, g in grads.items() if n.startswith("layers.")]
+    moved = [g is not None and bool(g.abs().sum() > 0) for g in trunk]
+    # the identity latent is the last hidden activation: the fused head is density only here
+    head_moved = grads["head.weight"] is not None and bool(grads["head.weight"].abs().sum() > 0)
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in r.parameters())
+    if mode == "shared":
+        assert all(moved) and head_moved
+    elif mode == "no_weights":
+        assert any(moved) and not head_moved
+    else:
+        assert not any(moved) and not head_moved
+    # the forward pass is the same function in every mode
+    ref = LatentRenderer(feature_dim=8, latent_dim=16, n_coarse=8, n_fine=4)
+    ref.load_state_dict(r.state_dict())
+    again = ref(scene, rays, 0.3, 4.0, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(again.feature, out.feature)
+
+
+def test_feature_gradient_is_checked():
+    with pytest.raises(ValueError, match="feature_gradient"):
+        LatentRenderer(feature_dim=8, latent_dim=16, feature_gradient="frozen")
+    with pytest.raises(ValueError, match="no decoder"):
+        NaiveRenderer(feature_dim=8, feature_gradient="decoder_only")
+
+
 @pytest.mark.parametrize("cls", [LatentRenderer, NaiveRenderer])
 def test_k_1536(cls):
     r = cls(feature_dim=1536, latent_dim=32, n_coarse=8, n_fine=4)

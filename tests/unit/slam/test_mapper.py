@@ -179,6 +179,22 @@ def test_bad_config(kw, msg):
         MapperConfig(**kw)
 
 
+def test_feature_warmup_ramps_the_weight_and_feeds_the_loss():
+    st, mapper = _setup(feature_weight=4.0, feature_warmup=4)
+    kf = st.add_keyframe(room_frame(0, look_pose(0, 0, 0)), look_pose(0, 0, 0), _features())
+    weights, ratios = [], []
+    for _ in range(6):
+        weights.append(mapper.feature_weight())
+        stats = mapper.step([kf])
+        ratios.append(stats["feature"] / weights[-1])  # the unweighted feature loss
+    assert weights == [1.0, 2.0, 3.0, 4.0, 4.0, 4.0]
+    assert all(r > 0 for r in ratios)
+    st2, constant = _setup(feature_weight=4.0)
+    assert constant.feature_weight() == 4.0
+    with pytest.raises(ValueError, match="feature_warmup"):
+        MapperConfig(feature_warmup=-1)
+
+
 def test_bad_feature_targets_name():
     with pytest.raises(ValueError, match="feature_targets"):
         MapperConfig(feature_targets="pixels")
