@@ -365,9 +365,19 @@ def _label_web(map_path, tmp_path, *overrides):
         f"hydra.run.dir={tmp_path / 'h'}",
     ]
     env = dict(os.environ, OMP_NUM_THREADS="1", FFUSION_WEB_TOKEN=TOKEN)
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
-    )
+    # A suite started in the background (`make test &`, nohup) has SIGINT ignored, and a
+    # child inherits an ignored signal: it would never see the test's Ctrl-C. A handler
+    # in this process is reset to the default in the child, so set one while spawning.
+    ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+        )
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=_reader, args=(proc.stdout, lines), daemon=True).start()
     try:
