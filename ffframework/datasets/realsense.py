@@ -16,6 +16,7 @@ recording or the device.
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -223,6 +224,10 @@ def _rs_bag(path: Path) -> tuple[StreamInfo, Iterator[tuple[float, np.ndarray, n
 # --------------------------------------------------------------------------- datasets
 
 
+#: Passes over a recording :meth:`RSBagDataset.load_frame` makes to find one frame.
+_SEEK_PASSES = 3
+
+
 class RSBagDataset(RGBDDataset):
     """A RealSense ``.bag`` recording, depth aligned to colour.
 
@@ -269,7 +274,8 @@ class RSBagDataset(RGBDDataset):
         self.depth_min = float(depth_min)
         info = self._open()
         stamps = [t for t, _, _ in self._stream]
-        self._cursor = len(stamps)  # consumed: the next read re-opens
+        self._recorded = stamps  # every position's timestamp: frames are found by it
+        self._last_t = math.inf  # consumed: the next read re-opens
         if not stamps:
             raise ValueError(f"rs_bag: {self.path} holds no colour-depth frame pair")
         self.info = info
@@ -292,18 +298,42 @@ class RSBagDataset(RGBDDataset):
     def _open(self) -> StreamInfo:
         opener = _rs_bag if self.backend == "pyrealsense2" else _open3d_bag
         info, self._stream = opener(self.path)
-        self._cursor = -1
+        self._last_t: float | None = None  # timestamp of the last frame read from it
+        self._cursor = -1  # position of the last frame read from it
         return info
 
     def _seek(self, position: int) -> tuple[float, np.ndarray, np.ndarray]:
-        if position <= self._cursor:
-            self._stream.close()
-            self._open()
-        for item in self._stream:
-            self._cursor += 1
-            if self._cursor == position:
-                return item
-        raise ValueError(f"rs_bag: {self.path} ended before frame {position}")
+        if self.backend != "pyrealsense2":
+            # open3d's reader pairs the frames anew on each pass (its timestamps differ
+            # between passes): by count
+            if position <= self._cursor or self._last_t == math.inf:
+                self._stream.close()
+                self._open()
+            for item in self._stream:
+                self._cursor += 1
+                if self._cursor == position:
+                    return item
+            raise ValueError(f"rs_bag: {self.path} ended before frame {position}")
+        # by timestamp, not by count: a playback that starts in real time can drop a
+        # first frameset when its reader is late, and counting would then hand out the
+        # next frame as this one
+        want = self._recorded[position]
+        for _ in range(_SEEK_PASSES):
+            if self._last_t is not None and want <= self._last_t:  # behind us: re-open
+                self._stream.close()
+                self._open()
+            for item in self._stream:
+                self._last_t = item[0]
+                if item[0] == want:
+                    return item
+                if item[0] > want:  # dropped by this pass
+                    break
+            else:
+                self._last_t = math.inf  # ended
+        raise ValueError(
+            f"rs_bag: {self.path}: frame {position} (t = {want:.3f} s) was not delivered "
+            f"in {_SEEK_PASSES} passes over the recording"
+        )
 
     def __len__(self) -> int:
         return len(self._positions)
