@@ -133,7 +133,7 @@ def _snapshot(
     centre = str((readout or {}).get("centre", "none")) in ("map", "all")
     mean = keyframe_feature_mean(system.state) if centre else None  # once for every head
     for head in heads.values():
-        refit_head(head, system.state, anchors, centre=centre, feature_mean=mean)
+        refit_head(head, system.state, anchors, centre=mean)
     scene, renderer, _ = system.state.snapshot_map()
     return _MapSnapshot(scene, renderer, dict(heads), list(system.state.class_names))
 

@@ -21,6 +21,7 @@ system, see :mod:`ffframework.eval.protocols`.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 
 import torch
@@ -117,9 +118,7 @@ class FeatureKNN2D:
         """A baseline with the same front-end and clicks, centred on :attr:`clicked_mean`."""
         if self.centre is not None or self.clicked_mean is None:
             raise ValueError("feature_knn_2d: centred_copy needs raw anchors from set_clicks")
-        other = FeatureKNN2D.__new__(FeatureKNN2D)
-        other.__dict__.update(self.__dict__)
-        other.anchors = self.anchors.clone()
+        other = copy.copy(self)  # shares the front-end; centre_on gives it its own anchors
         other.centre_on(self.clicked_mean)
         return other
 

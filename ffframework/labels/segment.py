@@ -150,18 +150,13 @@ def keyframe_feature_mean(state: Any) -> Tensor | None:
 
 
 def refit_head(
-    head: Any,
-    state: Any,
-    anchors: str = "rendered",
-    centre: bool = False,
-    feature_mean: Tensor | None = None,
+    head: Any, state: Any, anchors: str = "rendered", centre: Tensor | None = None
 ) -> None:
     """Align ``head``'s classes with the state's and refit it on the clicks' current renders.
 
     ``anchors``: where the clicks' feature vectors come from (:func:`render_clicks`).
-    ``centre``: a feature head compares features after subtracting
-    :func:`keyframe_feature_mean` (its ``centre``; None without); ``feature_mean`` is that
-    mean when the caller has it already (several heads refitted on one state).
+    ``centre``: ``(k,)`` a feature head subtracts before comparing features (its
+    ``centre``), normally :func:`keyframe_feature_mean` of ``state``; None: raw features.
     """
     if hasattr(head, "sync_classes"):
         head.sync_classes(list(state.class_names))
@@ -169,10 +164,7 @@ def refit_head(
         return
     uses_features = getattr(head, "uses", "feature") == "feature"
     if uses_features and hasattr(head, "centre"):
-        if not centre:
-            head.centre = None
-        else:
-            head.centre = feature_mean if feature_mean is not None else keyframe_feature_mean(state)
+        head.centre = centre
     render, labels = render_clicks(state, features=uses_features, anchors=anchors)
     if render is not None:
         head.fit(render, labels)

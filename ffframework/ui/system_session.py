@@ -272,7 +272,7 @@ class SystemSession(LiveSession):
 
     @torch.no_grad()
     def _render_labels(self, depth: torch.Tensor, pose: torch.Tensor, intr: Any) -> np.ndarray:
-        from ffframework.labels.segment import refit_head
+        from ffframework.labels.segment import keyframe_feature_mean, refit_head
         from ffframework.plugins import registry
         from ffframework.plugins.settings import config_value
 
@@ -291,7 +291,8 @@ class SystemSession(LiveSession):
             "label_head", self.head_name, feature_dim=int(self.system.renderer.feature_dim)
         )
         centre = config_value(getattr(self.system, "cfg", None), "segmentation.centre")
-        refit_head(head, view, centre=str(centre) in ("map", "all"))
+        mean = keyframe_feature_mean(view) if str(centre) in ("map", "all") else None
+        refit_head(head, view, centre=mean)
         return render_overlay_labels(
             head, scene, renderer, intr, pose, st.near, st.far, depth, self.overlay_width
         )

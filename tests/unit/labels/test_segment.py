@@ -157,7 +157,7 @@ def test_centred_refit_subtracts_the_keyframes_mean_feature(field):
     assert keyframe_feature_mean(SimpleNamespace(keyframe_list=lambda: kfs[2:])) is None
 
     head, raw = FeatureNNHead(6), FeatureNNHead(6)
-    refit_head(head, centred, centre=True)
+    refit_head(head, centred, centre=mean)
     refit_head(raw, centred)
     assert raw.centre is None
     torch.testing.assert_close(head.centre, mean)
