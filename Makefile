@@ -4,7 +4,7 @@ VENV ?= .venv
 TEST_WORKERS ?= 2
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test test-latest lock lint bench clean
 setup:
 	@bash scripts/setup.sh
 
@@ -17,6 +17,14 @@ demo: setup
 test: setup
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
+# The suite in a separate environment of today's newest releases (.venv-latest).
+test-latest:
+	@bash scripts/test_latest.sh
+
+# Recompile the lock file from requirements/lock.in and pyproject.toml (docs/testing.md).
+lock: setup
+	@bash scripts/lock.sh
+
 lint: setup
 	$(BIN)/ruff check ffframework plugins tests
 	$(BIN)/ruff format --check ffframework plugins tests
@@ -28,4 +36,4 @@ bench: setup
 	$(BIN)/ffusion bench slam --out docs/bench/slam.json
 
 clean:
-	rm -rf outputs .pytest_cache
+	rm -rf outputs .pytest_cache .venv-latest

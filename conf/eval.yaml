@@ -15,7 +15,7 @@ defaults:
   - experiment: null
 
 mode: lockstep
-progress: false
+progress: true        # a progress bar per scene and method (frames, tracking / mapping rates)
 save_map: false
 clicks: null          # click file / inline list; null: the dataset's clicks.json (synthetic scenes)
 

@@ -151,6 +151,7 @@ def run_methods(
                 schedule_at=clicks.schedule_at,
                 snapshot_before=clicks.snapshot_before,
                 chunk=chunk,
+                description=f"eval {scene}: fused {fe}",
             )
             for h, r in fused.items():
                 runs[method_name("fused", fe, h)] = r
@@ -204,6 +205,7 @@ def run_methods(
             schedule_at=clicks.schedule_at,
             snapshot_before=clicks.snapshot_before,
             chunk=chunk,
+            description=f"eval {scene}: {name}",
         )
         runs[name] = heads["semantic_mlp"]
     return runs

@@ -18,7 +18,7 @@ from __future__ import annotations
 import copy
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -287,7 +287,7 @@ def run_fused(
     schedule_at: Mapping[Click, int] | None = None,
     snapshot_before: Mapping[str, int] | None = None,
     chunk: int = 4096,
-    progress: Callable[[int, int], None] | None = None,
+    description: str = "ffusion eval",
 ) -> tuple[dict[str, MethodRun], Any]:
     """Run the online system on ``dataset`` in lockstep with ``clicks``; read out every head.
 
@@ -305,12 +305,13 @@ def run_fused(
             before that frame is processed, e.g. before the part click; it is read out at
             the end, at the same final poses as the final map.
         chunk: Rays per render call.
-        progress: Called with ``(frames done, total)``.
+        description: What the progress bar (shown when ``cfg.progress``) says is running.
 
     Returns:
         ``({head name: MethodRun}, the system)`` (the caller may reuse its front-end).
     """
-    from ffframework.slam.loop import load_frame
+    from ffframework.eval.options import option
+    from ffframework.slam.loop import ProgressBar, load_frame
     from ffframework.slam.system import OnlineSystem
 
     sys_cfg = system_config(cfg, frontend, overrides)
@@ -326,21 +327,22 @@ def run_fused(
     snapshots: dict[str, _MapSnapshot] = {}
     rejected: list[str] = []
     n = len(dataset)
-    for i in range(n):
-        for label, at in snaps.items():
-            if at == i and label not in snapshots:
-                snapshots[label] = _snapshot(system, {m: build_head(m, k) for m in heads}, readout)
-        for c in schedule.due(i):
-            try:
-                system.add_click(c.frame, c.u, c.v, c.cls)
-            except ValueError as exc:
-                rejected.append(str(exc))
-                warnings.warn(f"eval: {exc}; click ignored", ClickWarning, stacklevel=2)
-        frame = load_frame(system, dataset, i)  # a bad frame is skipped (or raises, by policy)
-        if frame is not None:
-            system.process_frame(frame)
-        if progress is not None:
-            progress(i + 1, n)
+    with ProgressBar(n, bool(option(cfg, "progress", False)), description) as bar:
+        for i in range(n):
+            for label, at in snaps.items():
+                if at == i and label not in snapshots:
+                    heads_now = {m: build_head(m, k) for m in heads}
+                    snapshots[label] = _snapshot(system, heads_now, readout)
+            for c in schedule.due(i):
+                try:
+                    system.add_click(c.frame, c.u, c.v, c.cls)
+                except ValueError as exc:
+                    rejected.append(str(exc))
+                    warnings.warn(f"eval: {exc}; click ignored", ClickWarning, stacklevel=2)
+            frame = load_frame(system, dataset, i)  # a bad frame is skipped (or raises)
+            if frame is not None:
+                system.process_frame(frame)
+            bar.update(i + 1, system)
     run_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     preds = readout_heads(system, head_objs, frames, dataset.intrinsics, chunk, readout)

@@ -292,9 +292,10 @@ class RerunVisualizer(Visualizer):
         elif self.mode == "spawn":
             rec.spawn(port=self.grpc_port, memory_limit=self.memory_limit)
         else:
-            self.server_uri = rec.serve_grpc(
-                grpc_port=self.grpc_port, server_memory_limit=self.memory_limit
-            )
+            # rerun 0.47 renamed serve_grpc to serve_relay (the old name warns); the
+            # returned address names the server's path (/proxy before, /relay since).
+            serve = getattr(rec, "serve_relay", None) or rec.serve_grpc
+            self.server_uri = serve(grpc_port=self.grpc_port, server_memory_limit=self.memory_limit)
             rr.serve_web_viewer(
                 web_port=self.web_port, open_browser=self.open_browser, connect_to=self.server_uri
             )

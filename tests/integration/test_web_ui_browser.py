@@ -116,17 +116,21 @@ def test_click_in_browser_reaches_running_system(scene: Path, tmp_path: Path):
             page.wait_for_selector("#strip img[data-keyframe='0']", timeout=60_000)
             page.click("#strip img[data-keyframe='0']")
             img = page.locator("#clickable")
-            page.wait_for_function(
+            # size and box read together, in one evaluation, once the keyframe's image has
+            # loaded (the page replaces it every refresh: two separate reads can straddle one)
+            geom = page.wait_for_function(
                 "() => { const i = document.getElementById('clickable');"
-                " return i.complete && i.naturalWidth > 0 && i.src.includes('keyframe=0'); }"
-            )
-            box = img.bounding_box()
-            nat_w = page.evaluate("document.getElementById('clickable').naturalWidth")
-            nat_h = page.evaluate("document.getElementById('clickable').naturalHeight")
+                " if (!(i.complete && i.src.includes('keyframe=0'))) return null;"
+                " const r = i.getBoundingClientRect();"
+                " if (!(i.naturalWidth > 0 && i.naturalHeight > 0 && r.width > 0 && r.height > 0))"
+                "   return null;"
+                " return {nw: i.naturalWidth, nh: i.naturalHeight, w: r.width, h: r.height}; }",
+                timeout=60_000,
+            ).json_value()
             img.click(
                 position={
-                    "x": target["u"] / nat_w * box["width"],
-                    "y": target["v"] / nat_h * box["height"],
+                    "x": target["u"] / geom["nw"] * geom["w"],
+                    "y": target["v"] / geom["nh"] * geom["h"],
                 }
             )
             page.fill("#classname", "my_object")

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from ffframework.cli.check import main
 from ffframework.datasets import fixtures
@@ -28,3 +29,34 @@ def test_world_to_camera_poses_are_spotted(tmp_path):
 def test_load_errors_are_reported(tmp_path, capsys):
     assert main(["threedmatch", str(tmp_path / "missing")]) == 1
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_run_grammar_and_positional_form_agree(tmp_path, capsys):
+    root = fixtures.write_threedmatch(tmp_path / "ok", frames=3)
+    hydra_form = ["dataset=threedmatch", f"dataset.path={root}", "dataset.stride=1"]
+    assert main([*hydra_form, "--pair", "1", "0"]) == 0
+    hydra_out = capsys.readouterr().out
+    assert main(["threedmatch", str(root), "stride=1", "--pair", "1", "0"]) == 0
+    assert capsys.readouterr().out == hydra_out
+    assert "frames: 3" in hydra_out and "verdict: consistent" in hydra_out
+
+
+def test_unknown_dataset_is_named_not_the_argument(tmp_path, capsys):
+    assert main(["dataset=nosuch", f"dataset.path={tmp_path}", "--no-scan"]) == 1
+    err = capsys.readouterr().err
+    assert "'nosuch'" in err and "dataset=" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["dataset.path=/x"], "no dataset option"),
+        (["dataset=threedmatch"], "no dataset folder"),
+        (["threedmatch", "/a", "/b"], "unexpected arguments"),
+        (["dataset=threedmatch", "dataset.path=/x", "frontend.stride=8"], "dataset.key=value"),
+    ],
+)
+def test_incomplete_arguments_are_refused(argv, match, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and match in capsys.readouterr().err

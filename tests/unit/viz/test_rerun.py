@@ -1,3 +1,4 @@
+import re
 import socket
 import urllib.request
 
@@ -223,7 +224,8 @@ def test_serve_mode_serves_a_web_viewer(frames):
     grpc, web = _free_port(), _free_port()
     viz = RerunVisualizer(mode="serve", grpc_port=grpc, web_port=web, map_every_n_frames=0)
     viz.log_frame(0, {"frame": frames[0], "pose": frames[0].pose_gt})
-    assert viz.server_uri.endswith(f":{grpc}/proxy")
+    # the server's own address: /proxy before rerun 0.47, /relay since
+    assert re.fullmatch(rf"rerun\+http://127\.0\.0\.1:{grpc}/(proxy|relay)", viz.server_uri)
     with urllib.request.urlopen(f"http://127.0.0.1:{web}", timeout=20) as resp:
         assert resp.status == 200
         assert b"rerun" in resp.read().lower()
