@@ -1,7 +1,7 @@
 """Check that a dataset loads and that its conventions are right.
 
-``ffusion check OPTION PATH [key=value ...]`` (:mod:`ffframework.cli.check`) builds dataset
-option ``OPTION`` (``tum``, ``threedmatch``, ...) on ``PATH`` with the given
+``ffusion check dataset=OPTION dataset.path=DIR`` (:mod:`ffframework.cli.check`) builds dataset
+option ``OPTION`` (``tum``, ``threedmatch``, ...) on ``DIR`` with the given
 overrides, prints a summary (frames, intrinsics, depth range and coverage, poses)
 and compares two frames: their depth back-projected and moved by their poses must
 describe the same surfaces. A small median nearest-neighbour distance means the
