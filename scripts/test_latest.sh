@@ -8,10 +8,5 @@ VENV=${LATEST_VENV:-.venv-latest}
 LOCK=requirements/lock-py311-linux-x86_64.txt
 rm -rf "$VENV"
 VENV="$VENV" FFUSION_DEPS=latest bash scripts/setup.sh
-normalise() { tr 'A-Z_.' 'a-z--' | sort; }
-locked=$(grep -oE '^[A-Za-z0-9_.-]+==[^ ]+' "$LOCK" | normalise)
-latest=$("$VENV/bin/python" -m pip freeze --exclude-editable 2>/dev/null | grep '==' | normalise)
-echo "test-latest: packages whose version differs from the lock (lock -> latest):"
-join -t= -j1 <(sed 's/==/=/' <<<"$locked") <(sed 's/==/=/' <<<"$latest") \
-  | awk -F= '$2 != $3 { printf "  %s %s -> %s\n", $1, $2, $3; n++ } END { if (!n) print "  none" }'
+"$VENV/bin/python" scripts/lock_diff.py "$LOCK"
 "$VENV/bin/python" -m pytest -q -n "${TEST_WORKERS:-2}" --dist loadfile "$@"
