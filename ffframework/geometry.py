@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -157,6 +158,34 @@ def pixel_grid(height: int, width: int, device: torch.device | str | None = None
         indexing="ij",
     )
     return torch.stack([u.reshape(-1), v.reshape(-1)], dim=-1)
+
+
+def pixel_index(
+    coord: float | np.ndarray | Tensor, size: int | None = None
+) -> int | np.ndarray | Tensor:
+    """Index of the pixel a continuous image coordinate falls in: ``floor(coord)``.
+
+    Pixel ``i`` covers ``[i, i + 1)`` and has its centre at ``i + 0.5`` (the convention of
+    :mod:`ffframework.interfaces`), so a coordinate on the edge between two pixels belongs
+    to the pixel to its right (below). This is the one place an image coordinate ``u``
+    (column) or ``v`` (row) becomes an index.
+
+    Args:
+        coord: ``u`` or ``v``: a float, a numpy array or a tensor of any shape.
+        size: Width (for ``u``) or height (for ``v``): the index is clamped to
+            ``[0, size - 1]``. None: not clamped (the caller checks the bounds).
+
+    Returns:
+        Of ``coord``'s kind: an int, an int64 array or an int64 tensor.
+    """
+    if isinstance(coord, Tensor):
+        idx = torch.floor(coord).long()
+        return idx if size is None else idx.clamp(0, size - 1)
+    if isinstance(coord, np.ndarray):
+        arr = np.floor(coord).astype(np.int64)
+        return arr if size is None else np.clip(arr, 0, size - 1)
+    i = int(math.floor(float(coord)))
+    return i if size is None else min(max(i, 0), size - 1)
 
 
 def camera_directions(pixels: Tensor, intrinsics: Intrinsics | Tensor) -> Tensor:

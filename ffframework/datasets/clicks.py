@@ -119,7 +119,9 @@ def check_pixel(
     if not (0 <= fu < w and 0 <= fv < h):
         return PixelProblem(OUTSIDE, u, v, w, h)
     if depth is not None:
-        d = float(depth[int(fv), int(fu)])
+        from ffframework.geometry import pixel_index  # torch: only when a depth is checked
+
+        d = float(depth[pixel_index(fv), pixel_index(fu)])
         if not (math.isfinite(d) and d > 0):
             return PixelProblem(NO_DEPTH, u, v, w, h)
     return None
@@ -148,7 +150,9 @@ class Click:
     @property
     def pixel(self) -> tuple[int, int]:
         """``(row, col)`` of the pixel the click falls in."""
-        return int(math.floor(self.v)), int(math.floor(self.u))
+        from ffframework.geometry import pixel_index  # torch: only when a pixel is asked for
+
+        return pixel_index(self.v), pixel_index(self.u)
 
 
 def _parse(entry: Any, where: str) -> Click:

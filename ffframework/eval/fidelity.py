@@ -114,8 +114,8 @@ def _render_cells(
                 f"match the intrinsics ({h}, {w})"
             )
         # the pixel under each cell centre, as the mapper's feature rays take their hint
-        r = (uv[:, 1] - 0.5).round().long().clamp(0, h - 1)
-        c = (uv[:, 0] - 0.5).round().long().clamp(0, w - 1)
+        r = geometry.pixel_index(uv[:, 1], h)
+        c = geometry.pixel_index(uv[:, 0], w)
         hint = frame.depth.to(dev, torch.float32)[r, c]
     rays = geometry.generate_rays(uv, frame.intrinsics, frame.pose.to(dev, torch.float32))
     parts = []

@@ -82,7 +82,7 @@ def clicked_instances(dataset: Any, clicks: Sequence[Click]) -> set[int]:
                 "eval.unclicked needs instance ids (frame.extras['instance']); "
                 f"frame {c.frame} has none"
             )
-        r, col = int(c.v), int(c.u)
+        r, col = c.pixel
         out.add(int(torch.as_tensor(inst)[r, col]))
     return out
 

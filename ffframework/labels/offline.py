@@ -162,7 +162,7 @@ def _intrinsics_of(m: SavedMap, frame: int):
 
 def _click_rays(m: SavedMap, patch_radius: int, device: torch.device) -> tuple[Any, Tensor, Tensor]:
     """Rays, ``(N,)`` depth hints and ``(N,)`` labels of every click (and its patch)."""
-    from ffframework.geometry import generate_rays
+    from ffframework.geometry import generate_rays, pixel_index
 
     uv, poses, intr, hints, labels = [], [], [], [], []
     offsets = [
@@ -183,7 +183,7 @@ def _click_rays(m: SavedMap, patch_radius: int, device: torch.device) -> tuple[A
             uv.append([u, v])
             poses.append(pose)
             intr.append(K.to_tensor())
-            hints.append(float(kf.depth[int(v), int(u)]) if kf is not None else 0.0)
+            hints.append(float(kf.depth[pixel_index(v), pixel_index(u)]) if kf is not None else 0.0)
             labels.append(cid)
     if not uv:
         raise ValueError("no clicks to train the semantic head on")

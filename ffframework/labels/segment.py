@@ -51,10 +51,6 @@ __all__ = [
 ]
 
 
-def _pix(x: float, size: int) -> int:
-    return min(max(int(x), 0), size - 1)
-
-
 #: Where a click's feature anchor comes from (:func:`render_clicks`).
 ANCHOR_SOURCES = ("rendered", "features", "auto")
 
@@ -90,7 +86,9 @@ def render_clicks(
     intr = torch.stack([kf.intrinsics.to_tensor(dev) for _, kf in clicks])
     hint = torch.stack(
         [
-            kf.depth[_pix(c.v, kf.hw[0]), _pix(c.u, kf.hw[1])].to(dev, torch.float32)
+            kf.depth[geometry.pixel_index(c.v, kf.hw[0]), geometry.pixel_index(c.u, kf.hw[1])].to(
+                dev, torch.float32
+            )
             for c, kf in clicks
         ]
     )

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ffframework import geometry
 from ffframework.interfaces import FieldOutput, Intrinsics, SceneNetwork, check_shape
 from ffframework.viz.palette import colourise_labels
 from ffframework.viz.pca import PCABasis, apply_pca, fit_pca
@@ -309,8 +310,8 @@ def keyframe_colours(
         zs = np.where(z > 1e-6, z, 1.0)
         u = K.fx * pc[:, 0] / zs + K.cx
         v = K.fy * pc[:, 1] / zs + K.cy
-        col = np.floor(u).astype(np.int64)
-        row = np.floor(v).astype(np.int64)
+        col = geometry.pixel_index(u)
+        row = geometry.pixel_index(v)
         ok = (z > 1e-6) & (col >= 0) & (col < K.width) & (row >= 0) & (row < K.height)
         if depth is not None:
             d = np.zeros(len(pts))

@@ -49,6 +49,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ffframework import geometry
 from ffframework.interfaces import Intrinsics, Visualizer
 from ffframework.io.job import hydra_job_label, hydra_output_dir
 from ffframework.viz.items import normalise_items
@@ -825,7 +826,7 @@ class RerunVisualizer(Visualizer):
 def _backproject_click(
     u: float, v: float, depth: np.ndarray, intr: Intrinsics, pose: np.ndarray
 ) -> np.ndarray | None:
-    col, row = int(np.floor(u)), int(np.floor(v))
+    col, row = geometry.pixel_index(u), geometry.pixel_index(v)
     if not (0 <= row < depth.shape[0] and 0 <= col < depth.shape[1]):
         return None
     z = float(depth[row, col])
