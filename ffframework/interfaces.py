@@ -22,7 +22,7 @@ loop owns the map state and passes it in.
 from __future__ import annotations
 
 import abc
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -419,10 +419,13 @@ class SceneNetwork(nn.Module, abc.ABC):
     Attributes:
         latent_dim: ``F``, size of the per-point feature output (0 when features are off).
         num_classes: Current number of semantic classes ``C`` (grows at run time).
+        max_classes: Classes the semantic head can hold (:meth:`add_class` beyond it
+            fails), or None when it is unbounded.
     """
 
     latent_dim: int
     num_classes: int
+    max_classes: int | None = None
 
     #: True when ``forward`` accepts ``with_latent=False`` to skip the feature head
     #: (renderers use it when no features are needed).
@@ -444,6 +447,19 @@ class SceneNetwork(nn.Module, abc.ABC):
             The new class index.
         """
 
+    def semantic_parameters(self) -> list[nn.Parameter]:
+        """The parameters of the semantic head: what offline relabelling trains.
+
+        Every other parameter stays frozen while they learn (``ffusion label``). A scene
+        network with a semantic head overrides this; the default has none to train.
+
+        Raises:
+            NotImplementedError: The network declares no semantic head.
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} declares no semantic head (semantic_parameters())"
+        )
+
 
 class Renderer(nn.Module, abc.ABC):
     """Volumetric renderer: rays through a scene network into per-ray outputs.
@@ -456,6 +472,17 @@ class Renderer(nn.Module, abc.ABC):
 
     feature_dim: int
     scene_feature_dim: int
+
+    def linear_decoder(self) -> tuple[Callable[[Tensor], Tensor] | None, nn.Linear] | None:
+        """The feature decoder as ``G(x) = last(prefix(x))`` with ``last`` linear, or None.
+
+        A readout folds a cosine head through ``last`` and classifies in the rendered
+        latent space without decoding the ``k``-dim features
+        (:func:`ffframework.labels.segment.latent_classifier`). ``prefix`` is None when
+        ``G`` is one linear layer (paper Eq. 2). The default: no such decoder (features
+        are decoded as rendered).
+        """
+        return None
 
     @abc.abstractmethod
     def forward(
@@ -508,9 +535,23 @@ class LabelHead(abc.ABC):
 
     Attributes:
         class_names: Names of the classes defined so far, in class-id order.
+        uses: The :class:`RenderOutput` field :meth:`predict` reads (``"feature"`` or
+            ``"semantics"``), so a caller renders only what is needed.
     """
 
     class_names: list[str]
+    uses: str = "feature"
+
+    def cosine_vectors(self) -> tuple[Tensor, Tensor] | None:
+        """``((M, k) vectors, (M,) int64 class ids)`` when :meth:`predict` is a cosine argmax.
+
+        Declares that :meth:`predict` gives each ray the class of the vector most
+        cosine-similar to its feature (less the head's ``centre``, when it has one), so a
+        readout may classify in latent space through a linear decoder
+        (:meth:`Renderer.linear_decoder`). None (the default): any other rule. A subclass
+        that changes :meth:`predict` states its own answer here.
+        """
+        return None
 
     @property
     def num_classes(self) -> int:

@@ -27,11 +27,19 @@ from typing import Any
 
 from omegaconf import MISSING
 
+from ffframework.labels.segment_config import SEGMENT_DEFAULTS as SEG
+from ffframework.labels.segment_config import AnchorSource, CentreMode, HoleReadout
+from ffframework.renderers.readout_config import READOUT_DEFAULTS as READOUT
+from ffframework.renderers.readout_config import ReadoutMode
 from ffframework.slam.mapper_config import MapperConfig
 from ffframework.slam.system_config import SYSTEM_DEFAULTS
 
 __all__ = [
+    "AnchorSource",
+    "CentreMode",
     "CheckpointConfig",
+    "HoleReadout",
+    "ReadoutMode",
     "EvalRunConfig",
     "InitPose",
     "MapperConfig",
@@ -74,36 +82,6 @@ class UiChoice(StrEnum):
     web = "web"
 
 
-class ReadoutMode(StrEnum):
-    """How a segmentation view is read out of the map."""
-
-    full = "full"
-    fast = "fast"
-
-
-class AnchorSource(StrEnum):
-    """Where a click's feature anchor comes from."""
-
-    rendered = "rendered"
-    features = "features"
-    auto = "auto"
-
-
-class HoleReadout(StrEnum):
-    """How the pixels of a scored view without measured depth are labelled."""
-
-    map = "map"
-    front_end = "front_end"
-
-
-class CentreMode(StrEnum):
-    """Which cosine readouts compare features less the keyframes' mean feature."""
-
-    none = "none"
-    map = "map"
-    all = "all"
-
-
 @dataclass
 class CheckpointConfig:
     """``map.pt`` and ``trajectory.txt`` while the run goes on (``resume=`` continues).
@@ -139,6 +117,9 @@ class SegmentationConfig:
     """After the run, with clicks: segment ~5% of the labelled frames and score them.
 
     The scores go into ``metrics.json`` (``miou``, ``per_class_iou``, ``feature_knn_2d``).
+    The readout's defaults are the components' own
+    (:data:`ffframework.renderers.readout_config.READOUT_DEFAULTS`,
+    :data:`ffframework.labels.segment_config.SEGMENT_DEFAULTS`), read here.
 
     Attributes:
         enabled: Segment and score at all.
@@ -177,13 +158,13 @@ class SegmentationConfig:
     knn: bool = True
     fraction: float = 0.05
     min_frames: int = 3
-    readout: ReadoutMode = ReadoutMode.fast
-    band_samples: int = 1
-    band: float | None = None
-    hole_stride: int = 4
-    anchors: AnchorSource = AnchorSource.rendered
-    holes: HoleReadout = HoleReadout.front_end
-    centre: CentreMode = CentreMode.none
+    readout: ReadoutMode = READOUT.mode
+    band_samples: int = READOUT.band_samples
+    band: float | None = READOUT.band
+    hole_stride: int = READOUT.hole_stride
+    anchors: AnchorSource = SEG.anchors
+    holes: HoleReadout = SEG.holes
+    centre: CentreMode = SEG.centre
 
 
 @dataclass

@@ -30,8 +30,12 @@ from ffframework.eval.frames import EvalFrames
 from ffframework.labels.baselines import FeatureKNN2D
 from ffframework.labels.clicks import ClickSchedule, ClickWarning
 from ffframework.labels.segment import classify_view, keyframe_feature_mean, refit_head
+from ffframework.labels.segment_config import SEGMENT_DEFAULTS as SEG
+from ffframework.labels.segment_config import CentreMode, HoleReadout
 from ffframework.plugins import registry
 from ffframework.renderers.readout import measured_mask
+from ffframework.renderers.readout_config import READOUT_DEFAULTS as RD
+from ffframework.renderers.readout_config import ReadoutMode
 
 __all__ = [
     "MethodRun",
@@ -125,12 +129,12 @@ def _snapshot(
     """Freeze the current map and fit ``heads`` on the current clicks.
 
     ``readout["anchors"]`` (:func:`readout_settings`) is the clicks' feature source
-    (:func:`ffframework.labels.segment.render_clicks`; default ``rendered``), and
-    ``readout["centre"]`` (``map`` or ``all``) whether the feature heads centre their
-    features.
+    (:func:`ffframework.labels.segment.render_clicks`), and ``readout["centre"]``
+    (``map`` or ``all``) whether the feature heads centre their features; each defaults
+    to :data:`~ffframework.labels.segment_config.SEGMENT_DEFAULTS`.
     """
-    anchors = str((readout or {}).get("anchors", "rendered"))
-    centre = str((readout or {}).get("centre", "none")) in ("map", "all")
+    anchors = str((readout or {}).get("anchors", SEG.anchors))
+    centre = str((readout or {}).get("centre", SEG.centre)) != CentreMode.none
     mean = keyframe_feature_mean(system.state) if centre else None  # once for every head
     for head in heads.values():
         refit_head(head, system.state, anchors, centre=mean)
@@ -164,7 +168,11 @@ def _hole_filler(system: Any, centre: bool = False) -> FeatureKNN2D | None:
 def readout_settings(cfg: Any) -> dict[str, Any]:
     """The ``segmentation.readout`` settings of ``cfg`` as :func:`classify_view` keywords.
 
-    Empty (the full readout) when the config has no ``segmentation`` block.
+    Empty when the config has no ``segmentation`` block (:func:`classify_view` then
+    reads out with its own defaults, which are the schema's); a key the block leaves out
+    takes its default from the components' own
+    (:data:`~ffframework.labels.segment_config.SEGMENT_DEFAULTS`,
+    :data:`~ffframework.renderers.readout_config.READOUT_DEFAULTS`), as the run schema does.
     """
     from ffframework.eval.options import option
 
@@ -172,13 +180,13 @@ def readout_settings(cfg: Any) -> dict[str, Any]:
     if mode is None:
         return {}
     return {
-        "anchors": str(option(cfg, "segmentation.anchors", "rendered")),
-        "holes": str(option(cfg, "segmentation.holes", "map")),
+        "anchors": str(option(cfg, "segmentation.anchors", SEG.anchors)),
+        "holes": str(option(cfg, "segmentation.holes", SEG.holes)),
         "readout": str(mode),
-        "band_samples": int(option(cfg, "segmentation.band_samples")),
-        "band": option(cfg, "segmentation.band"),
-        "hole_stride": int(option(cfg, "segmentation.hole_stride")),
-        "centre": str(option(cfg, "segmentation.centre", "none")),
+        "band_samples": int(option(cfg, "segmentation.band_samples", RD.band_samples)),
+        "band": option(cfg, "segmentation.band", RD.band),
+        "hole_stride": int(option(cfg, "segmentation.hole_stride", RD.hole_stride)),
+        "centre": str(option(cfg, "segmentation.centre", SEG.centre)),
     }
 
 
@@ -197,8 +205,9 @@ def _readout(
     state = system.state
     view = dict(readout or {})
     view.pop("anchors", None)  # used when the heads were fitted (_snapshot)
-    centre = str(view.pop("centre", "none")) == "all"
-    fill = _hole_filler(system, centre) if view.pop("holes", "map") == "front_end" else None
+    centre = str(view.pop("centre", SEG.centre)) == CentreMode.all
+    holes = str(view.pop("holes", SEG.holes))
+    fill = _hole_filler(system, centre) if holes == HoleReadout.front_end else None
     lut = torch.tensor(
         [frames.classes.index(c) if c in frames.classes else -1 for c in snap.class_names] + [-1],
         dtype=torch.long,
@@ -232,7 +241,7 @@ def _readout(
             depth=depth,
             chunk=chunk,
             # the front-end labels the holes below: the fast readout need not render them
-            skip_holes=fill_here and view.get("readout") == "fast",
+            skip_holes=fill_here and view.get("readout", RD.mode) == ReadoutMode.fast,
             **view,
         )
         if fill_here:

@@ -191,6 +191,10 @@ class FeatureNNHead(ClickLabelHead):
         self.anchors = feats[keep].float().clone()
         self.anchor_classes = labels[keep].long().clone()
 
+    def cosine_vectors(self) -> tuple[Tensor, Tensor]:
+        """The anchors and their classes: :meth:`predict` is the most cosine-similar one's."""
+        return self.anchors, self.anchor_classes.long()
+
     def predict(self, render: RenderOutput) -> Tensor:
         """``(N,)`` class of the most similar anchor, ``-1`` before :meth:`fit`."""
         feats = self._field(render)
@@ -267,6 +271,10 @@ class FeatureCosineHead(ClickLabelHead):
             * F.normalize(features.float(), dim=1)
             @ F.normalize(self.weight.to(features.device), dim=1).T
         )
+
+    def cosine_vectors(self) -> tuple[Tensor, Tensor]:
+        """The class weights and class ids: :meth:`predict` is the most cosine-similar one's."""
+        return self.weight, torch.arange(self.weight.shape[0], dtype=torch.long)
 
     def predict(self, render: RenderOutput) -> Tensor:
         """``(N,)`` class ids, ``-1`` before :meth:`fit`."""

@@ -36,6 +36,7 @@ import torch
 from torch import Tensor, nn
 
 from ffframework.datasets.clicks import Click
+from ffframework.interfaces import SceneNetwork
 from ffframework.mapfile.saved import SavedMap
 
 log = logging.getLogger(__name__)
@@ -72,29 +73,18 @@ class RelabelSettings:
     replace: bool = False
 
 
-def semantic_parameters(scene: nn.Module) -> list[nn.Parameter]:
-    """The parameters of the scene's semantic head.
-
-    Uses ``scene.semantic_parameters()`` when the network provides it, else the
-    parameters whose name marks them as semantic (``sem_*`` / ``*semantic*``, as in
-    :class:`ffframework.scene.imap_mlp.ImapMLP`).
+def semantic_parameters(scene: SceneNetwork) -> list[nn.Parameter]:
+    """The parameters of the scene's semantic head (``scene.semantic_parameters()``).
 
     Raises:
-        ValueError: The network has no recognisable semantic head.
+        ValueError: The network declares no semantic head, or one without parameters.
     """
-    if hasattr(scene, "semantic_parameters"):
+    try:
         params = list(scene.semantic_parameters())
-    else:
-        params = [
-            p
-            for name, p in scene.named_parameters()
-            if name.split(".")[-1].startswith("sem") or "semantic" in name
-        ]
+    except NotImplementedError as exc:
+        raise ValueError(f"cannot relabel this map: {exc}") from exc
     if not params:
-        raise ValueError(
-            f"{type(scene).__name__} has no semantic head parameters (expected names starting with "
-            "'sem' or containing 'semantic', or a semantic_parameters() method)"
-        )
+        raise ValueError(f"{type(scene).__name__}.semantic_parameters() returned no parameters")
     return params
 
 

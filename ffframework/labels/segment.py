@@ -33,10 +33,10 @@ from torch import Tensor
 
 from ffframework import geometry
 from ffframework.frontends.sampling import sample_features
-from ffframework.interfaces import Intrinsics, RenderOutput, SceneNetwork
-from ffframework.labels.heads import FeatureCosineHead, FeatureNNHead
-from ffframework.renderers.latent import split_decoder
+from ffframework.interfaces import Intrinsics, LabelHead, Renderer, RenderOutput, SceneNetwork
+from ffframework.labels.segment_config import SEGMENT_DEFAULTS, AnchorSource
 from ffframework.renderers.readout import READOUT_MODES, readout_view
+from ffframework.renderers.readout_config import READOUT_DEFAULTS, ReadoutMode
 
 __all__ = [
     "ANCHOR_SOURCES",
@@ -51,13 +51,13 @@ __all__ = [
 ]
 
 
-#: Where a click's feature anchor comes from (:func:`render_clicks`).
-ANCHOR_SOURCES = ("rendered", "features", "auto")
+#: Where a click's feature anchor comes from (:func:`render_clicks`; :class:`AnchorSource`).
+ANCHOR_SOURCES = tuple(a.value for a in AnchorSource)
 
 
 @torch.no_grad()
 def render_clicks(
-    state: Any, features: bool = True, anchors: str = "rendered"
+    state: Any, features: bool = True, anchors: str = SEGMENT_DEFAULTS.anchors
 ) -> tuple[RenderOutput | None, Tensor]:
     """Render the active clicks' rays from the current map.
 
@@ -102,8 +102,9 @@ def render_clicks(
     finally:
         renderer.train(modes[0])
         scene.train(modes[1])
-    if features and anchors != "rendered" and out.feature is not None:
-        out = _front_end_anchors(out, clicks, hint, only_without_depth=anchors == "auto")
+    if features and anchors != AnchorSource.rendered and out.feature is not None:
+        only_without_depth = anchors == AnchorSource.auto
+        out = _front_end_anchors(out, clicks, hint, only_without_depth=only_without_depth)
     return out, labels
 
 
@@ -148,7 +149,7 @@ def keyframe_feature_mean(state: Any) -> Tensor | None:
 
 
 def refit_head(
-    head: Any, state: Any, anchors: str = "rendered", centre: Tensor | None = None
+    head: Any, state: Any, anchors: str = SEGMENT_DEFAULTS.anchors, centre: Tensor | None = None
 ) -> None:
     """Align ``head``'s classes with the state's and refit it on the clicks' current renders.
 
@@ -160,7 +161,7 @@ def refit_head(
         head.sync_classes(list(state.class_names))
     if not hasattr(head, "fit"):
         return
-    uses_features = getattr(head, "uses", "feature") == "feature"
+    uses_features = head.uses == "feature"
     if uses_features and hasattr(head, "centre"):
         head.centre = centre
     render, labels = render_clicks(state, features=uses_features, anchors=anchors)
@@ -191,7 +192,7 @@ def as_render_output(image: dict[str, Tensor]) -> RenderOutput:
     )
 
 
-def latent_classifier(head: Any, renderer: Any) -> Callable[[Tensor], Tensor] | None:
+def latent_classifier(head: LabelHead, renderer: Renderer) -> Callable[[Tensor], Tensor] | None:
     """``head.predict`` folded through the renderer's linear decoder, or None.
 
     For a 1-NN cosine head (anchors ``a_m``) and a cosine classifier (weights ``w_c``) the
@@ -199,28 +200,25 @@ def latent_classifier(head: Any, renderer: Any) -> Callable[[Tensor], Tensor] | 
     ``G(x) = W x + b`` that is ``argmax <x, W^T v> + <b, v>``: the same class from the
     ``h``-dim latent, up to float rounding (near ties may flip). A head with a ``centre``
     ``c`` compares ``G(x) - c``: the offset becomes ``<b - c, v>``. A decoder with hidden
-    layers (``decoder_hidden > 0``) is folded the same way through its last linear layer,
-    ``x`` then being what the layers before it output (``split_decoder``).
+    layers is folded the same way through its last linear layer, ``x`` then being what the
+    layers before it output.
 
     Args:
-        head: A label head.
-        renderer: The renderer (needs a decoder ``G`` that ``split_decoder`` understands).
+        head: A label head (:meth:`~ffframework.interfaces.LabelHead.cosine_vectors`
+            declares whether it is a cosine argmax).
+        renderer: The renderer (:meth:`~ffframework.interfaces.Renderer.linear_decoder`
+            declares its decoder).
 
     Returns:
-        A function ``(N, h)`` latent -> ``(N,)`` int64 class ids, or None when the head or
-        the renderer is of another kind (a subclass that overrides ``predict`` included).
+        A function ``(N, h)`` latent -> ``(N,)`` int64 class ids, or None when the head is
+        no cosine argmax or the renderer has no linear decoder.
     """
-    parts = split_decoder(getattr(renderer, "G", None))
-    if parts is None:
+    parts = renderer.linear_decoder()
+    cosine = head.cosine_vectors()
+    if parts is None or cosine is None:
         return None
     prefix, g = parts
-    if type(head).predict is FeatureNNHead.predict:
-        vecs, classes = head.anchors, head.anchor_classes.long()
-    elif type(head).predict is FeatureCosineHead.predict:
-        vecs = head.weight
-        classes = torch.arange(vecs.shape[0], dtype=torch.long)
-    else:
-        return None
+    vecs, classes = cosine
     if vecs.shape[0] and vecs.shape[1] != g.out_features:
         return None
     dev = g.weight.device
@@ -254,17 +252,18 @@ def classify_view(
     *,
     depth: Tensor | None = None,
     chunk: int = 4096,
-    readout: str = "full",
-    band_samples: int = 4,
-    band: float | None = None,
-    hole_stride: int = 4,
+    readout: str = READOUT_DEFAULTS.mode,
+    band_samples: int = READOUT_DEFAULTS.band_samples,
+    band: float | None = READOUT_DEFAULTS.band,
+    hole_stride: int = READOUT_DEFAULTS.hole_stride,
     skip_holes: bool = False,
 ) -> dict[str, Tensor]:
     """``(H, W)`` int64 class ids of a view for each of several heads, rendered once.
 
     Rays are rendered chunk by chunk (eval mode, no gradients) and every head classifies
     each chunk, so the ``(H, W, k)`` decoded features are never held at once (``k`` can
-    be 1280 or more).
+    be 1280 or more). The readout's defaults are
+    :data:`~ffframework.renderers.readout_config.READOUT_DEFAULTS` (the run's).
 
     Args:
         heads: Name -> label head (already refitted, see :func:`refit_head`).
@@ -300,10 +299,10 @@ def classify_view(
         raise ValueError(
             f"classify_view: depth must have shape ({h}, {w}), got {tuple(depth.shape)}"
         )
-    if readout == "full":
+    if readout == ReadoutMode.full:
         return _classify_full(heads, scene, renderer, intrinsics, pose, near, far, depth, chunk)
-    feature_heads = [hd for hd in heads.values() if getattr(hd, "uses", "feature") == "feature"]
-    features = bool(feature_heads) and int(getattr(renderer, "feature_dim", 0)) > 0
+    feature_heads = [hd for hd in heads.values() if hd.uses == "feature"]
+    features = bool(feature_heads) and renderer.feature_dim > 0
     folded = {name: latent_classifier(hd, renderer) for name, hd in heads.items()}
     # decode G only for a feature head that cannot classify in latent space
     decode = any(folded[n] is None for n, hd in heads.items() if hd in feature_heads)
@@ -330,7 +329,7 @@ def classify_view(
         chunk=chunk,
         features=features,
         decode=decode,
-        mode="fast",
+        mode=ReadoutMode.fast,
         band_samples=band_samples,
         band=band,
         hole_stride=hole_stride,
@@ -356,8 +355,8 @@ def _classify_full(
     pose = pose.to(dev, torch.float32)
     rays = geometry.generate_rays(geometry.pixel_grid(h, w, dev).float(), intrinsics, pose)
     hint = None if depth is None else depth.reshape(-1).to(dev, torch.float32)
-    features = any(getattr(hd, "uses", "feature") == "feature" for hd in heads.values())
-    features = features and int(getattr(renderer, "feature_dim", 0)) > 0
+    features = any(hd.uses == "feature" for hd in heads.values())
+    features = features and renderer.feature_dim > 0
     out = {name: torch.empty(h * w, dtype=torch.long) for name in heads}
     modes = (renderer.training, scene.training)
     renderer.eval()

@@ -127,6 +127,10 @@ class LatentRenderer(VolumeRenderer):
                 else:
                     self.G = nn.Linear(self.latent_dim, self.feature_dim)
 
+    def linear_decoder(self) -> tuple[Any, nn.Linear] | None:
+        """``G`` split at its last linear layer (:func:`split_decoder`); None without ``G``."""
+        return split_decoder(self.G)
+
     def decode(self, latent: Tensor) -> Tensor:
         """``G(F_r)``: ``(N, h)`` rendered latent to ``(N, k)`` features (paper Eq. 2)."""
         if self.G is None:

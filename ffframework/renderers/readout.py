@@ -37,6 +37,7 @@ from torch import Tensor, nn
 
 from ffframework.geometry import generate_rays, pixel_grid
 from ffframework.interfaces import Intrinsics, Rays, RenderOutput, SceneNetwork
+from ffframework.renderers.readout_config import READOUT_DEFAULTS, ReadoutMode
 
 __all__ = [
     "READOUT_MODES",
@@ -48,8 +49,8 @@ __all__ = [
     "measured_mask",
 ]
 
-#: Readout paths of :func:`readout_view`.
-READOUT_MODES = ("full", "fast")
+#: Readout paths of :func:`readout_view` (the values of :class:`ReadoutMode`).
+READOUT_MODES = tuple(m.value for m in ReadoutMode)
 #: The per-ray :class:`RenderOutput` fields a full-frame render returns (when present).
 RENDER_KEYS = ("depth", "depth_var", "acc", "latent", "feature", "semantics", "colour")
 
@@ -216,10 +217,10 @@ def readout_view(
     chunk: int = 4096,
     features: bool = True,
     decode: bool = True,
-    mode: str = "fast",
-    band_samples: int = 4,
-    band: float | None = None,
-    hole_stride: int = 4,
+    mode: str = READOUT_DEFAULTS.mode,
+    band_samples: int = READOUT_DEFAULTS.band_samples,
+    band: float | None = READOUT_DEFAULTS.band,
+    hole_stride: int = READOUT_DEFAULTS.hole_stride,
     skip_holes: bool = False,
 ) -> None:
     """Render every pixel of a view, chunk by chunk, and hand each chunk to ``sink``.
@@ -230,6 +231,7 @@ def readout_view(
     pixel indices of each chunk. ``weights`` / ``z_vals`` of a chunk are
     ``(n, band_samples)`` for band-rendered pixels, ``(n, 0)`` for interpolated ones.
     Runs without gradients with ``renderer`` and ``scene`` in eval mode (restored after).
+    The defaults are :data:`~ffframework.renderers.readout_config.READOUT_DEFAULTS`.
 
     Args:
         renderer: The renderer (``"fast"`` needs its ``render_band``; a renderer without
@@ -255,6 +257,30 @@ def readout_view(
             that labels them some other way, e.g. from the front-end's own features).
     """
     _check_view("readout_view", intrinsics, pose, chunk)
+    _check_readout(mode, band_samples, band, hole_stride)
+    h, w = intrinsics.height, intrinsics.width
+    _check_depth("readout_view", depth, h, w)
+    dev = next(iter(scene.parameters()), torch.zeros(0)).device
+    pose = pose.to(dev, torch.float32)
+    rays = _view_rays(intrinsics, pose)
+    hint = None if depth is None else depth.reshape(-1).to(dev, torch.float32)
+    with eval_mode(renderer, scene), torch.no_grad():
+        if mode == ReadoutMode.full or not hasattr(renderer, "render_band"):
+            _read_full(renderer, scene, rays, near, far, hint, sink, chunk, features, decode)
+            return
+        holes = _read_band(
+            renderer, scene, rays, (near, far), hint, sink,
+            chunk=chunk, features=features, decode=decode, samples=band_samples, band=band,
+        )  # fmt: skip
+        if holes.numel() and not skip_holes:
+            _read_holes(
+                renderer, scene, intrinsics, pose, near, far, holes, sink,
+                chunk=chunk, features=features, decode=decode, stride=hole_stride, rays=rays,
+            )  # fmt: skip
+
+
+def _check_readout(mode: str, band_samples: int, band: float | None, hole_stride: int) -> None:
+    """Reject a readout setting :func:`readout_view` cannot follow, naming it."""
     if mode not in READOUT_MODES:
         raise ValueError(f"readout_view: unknown mode {mode!r}; choose from {READOUT_MODES}")
     if band_samples < 1:
@@ -263,59 +289,69 @@ def readout_view(
         raise ValueError(f"readout_view: band must be positive, got {band}")
     if hole_stride < 1:
         raise ValueError(f"readout_view: hole_stride must be >= 1, got {hole_stride}")
-    h, w = intrinsics.height, intrinsics.width
-    _check_depth("readout_view", depth, h, w)
-    dev = next(iter(scene.parameters()), torch.zeros(0)).device
-    pose = pose.to(dev, torch.float32)
-    rays = _view_rays(intrinsics, pose)
-    n = h * w
-    hint = None if depth is None else depth.reshape(-1).to(dev, torch.float32)
-    with eval_mode(renderer, scene), torch.no_grad():
-        if mode == "full" or not hasattr(renderer, "render_band"):
-            for start in range(0, n, chunk):
-                idx = torch.arange(start, min(start + chunk, n), device=dev)
-                out = renderer(
-                    scene,
-                    rays[idx],
-                    near,
-                    far,
-                    None if hint is None else hint[idx],
-                    features=features,
-                )
-                if not decode and out.feature is not None:
-                    out.feature = None
-                sink(idx, out)
-            return
-        near_t = _bound(near, n, pose)
-        far_t = _bound(far, n, pose)
-        if hint is None:
-            has = torch.zeros(n, dtype=torch.bool, device=dev)
-        else:
-            # a depth outside the bounds has no band inside them: treat it as a hole
-            has = measured_mask(hint, near_t, far_t)
-        on_band = torch.nonzero(has).squeeze(1)
-        for start in range(0, on_band.numel(), chunk):
-            idx = on_band[start : start + chunk]
-            sink(
-                idx,
-                renderer.render_band(
-                    scene,
-                    rays[idx],
-                    near_t[idx],
-                    far_t[idx],
-                    hint[idx],
-                    band_samples,
-                    band,
-                    features=features,
-                    decode=decode,
-                ),
-            )
-        holes = torch.nonzero(~has).squeeze(1)
-        if holes.numel() and not skip_holes:
-            _read_holes(
-                renderer, scene, intrinsics, pose, near, far, holes, sink,
-                chunk=chunk, features=features, decode=decode, stride=hole_stride, rays=rays,
-            )  # fmt: skip
+
+
+def _read_full(
+    renderer: nn.Module,
+    scene: SceneNetwork,
+    rays: Rays,
+    near: float,
+    far: float,
+    hint: Tensor | None,
+    sink: Sink,
+    chunk: int,
+    features: bool,
+    decode: bool,
+) -> None:
+    """Every pixel in row-major chunks through the renderer's own pipeline."""
+    n = len(rays)
+    for start in range(0, n, chunk):
+        idx = torch.arange(start, min(start + chunk, n), device=rays.origins.device)
+        out = renderer(
+            scene, rays[idx], near, far, None if hint is None else hint[idx], features=features
+        )
+        if not decode and out.feature is not None:
+            out.feature = None
+        sink(idx, out)
+
+
+def _read_band(
+    renderer: nn.Module,
+    scene: SceneNetwork,
+    rays: Rays,
+    bounds: tuple[float, float],
+    hint: Tensor | None,
+    sink: Sink,
+    *,
+    chunk: int,
+    features: bool,
+    decode: bool,
+    samples: int,
+    band: float | None,
+) -> Tensor:
+    """Pixels with a measured depth inside the bounds, ``samples`` each in its band.
+
+    Returns:
+        ``(m,)`` flat indices of the other pixels (the holes), not yet rendered.
+    """
+    n = len(rays)
+    dev = rays.origins.device
+    near_t = _bound(bounds[0], n, rays.origins)
+    far_t = _bound(bounds[1], n, rays.origins)
+    if hint is None:
+        has = torch.zeros(n, dtype=torch.bool, device=dev)
+    else:
+        # a depth outside the bounds has no band inside them: treat it as a hole
+        has = measured_mask(hint, near_t, far_t)
+    on_band = torch.nonzero(has).squeeze(1)
+    for start in range(0, on_band.numel(), chunk):
+        idx = on_band[start : start + chunk]
+        out = renderer.render_band(
+            scene, rays[idx], near_t[idx], far_t[idx], hint[idx], samples, band,
+            features=features, decode=decode,
+        )  # fmt: skip
+        sink(idx, out)
+    return torch.nonzero(~has).squeeze(1)
 
 
 def _read_holes(

@@ -234,6 +234,10 @@ class ImapMLP(SceneNetwork):
         self.num_classes += 1
         return self.num_classes - 1
 
+    def semantic_parameters(self) -> list[nn.Parameter]:
+        """``sem_weight`` and ``sem_bias``: the semantic head ``ffusion label`` trains."""
+        return [self.sem_weight, self.sem_bias]
+
     # ------------------------------------------------------------------ size
 
     def param_count(self) -> int:

@@ -18,6 +18,7 @@ import warnings
 from collections.abc import Iterable
 from typing import Any
 
+from ffframework.interfaces import SceneNetwork
 from ffframework.slam.state import ClickRecord, SlamState
 
 __all__ = ["ClassLimitError", "ClickQueue", "PendingClick"]
@@ -35,10 +36,10 @@ class ClickQueue:
 
     Args:
         state: The SLAM state holding the recorded clicks and class names.
-        scene: The scene network; its ``max_classes`` (if any) bounds the class count.
+        scene: The scene network; its ``max_classes`` (None: unbounded) bounds the class count.
     """
 
-    def __init__(self, state: SlamState, scene: Any) -> None:
+    def __init__(self, state: SlamState, scene: SceneNetwork) -> None:
         self.state = state
         self.scene = scene
         #: Held while a click is checked and recorded or queued (not re-entrant).
@@ -104,7 +105,7 @@ class ClickQueue:
 
     def capacity(self) -> int | None:
         """Classes the scene's semantic head can hold (``scene.max_classes``), or None."""
-        limit = getattr(self.scene, "max_classes", None)
+        limit = self.scene.max_classes
         return None if limit is None else int(limit)
 
     def check_class_limit(self, names: Any, source: str, *, pending: bool = True) -> None:

@@ -24,6 +24,10 @@ from typing import Any
 import torch
 
 from ffframework.interfaces import Frame, KeyframePolicy, TrackResult
+from ffframework.slam.specs import ImapKeyframeConfig
+
+#: The defaults of :class:`ImapKeyframePolicy`: its config's (``keyframe=imap``).
+_IMAP = ImapKeyframeConfig()
 
 __all__ = ["CappedKeyframePolicy", "ImapKeyframePolicy", "EveryNKeyframePolicy"]
 
@@ -113,6 +117,8 @@ class CappedKeyframePolicy(KeyframePolicy):
 class ImapKeyframePolicy(CappedKeyframePolicy):
     """iMAP's information-gain keyframe rule (see module doc).
 
+    The defaults are :class:`~ffframework.slam.specs.ImapKeyframeConfig`'s.
+
     Args:
         depth_threshold: Normalised depth error under which a pixel is well explained.
         min_good_fraction: Add a keyframe when the well-explained fraction is below this.
@@ -127,14 +133,14 @@ class ImapKeyframePolicy(CappedKeyframePolicy):
 
     def __init__(
         self,
-        depth_threshold: float = 0.1,
-        min_good_fraction: float = 0.65,
-        n_pixels: int = 200,
-        min_interval: int = 1,
-        max_keyframes: int = 100,
-        max_memory_mb: float = 1024.0,
-        selection: str = "loss",
-        max_interval: int = 0,
+        depth_threshold: float = _IMAP.depth_threshold,
+        min_good_fraction: float = _IMAP.min_good_fraction,
+        n_pixels: int = _IMAP.n_pixels,
+        min_interval: int = _IMAP.min_interval,
+        max_keyframes: int = _IMAP.max_keyframes,
+        max_memory_mb: float = _IMAP.max_memory_mb,
+        selection: str = _IMAP.selection,
+        max_interval: int = _IMAP.max_interval,
     ) -> None:
         super().__init__(max_keyframes, max_memory_mb, selection)
         if not 0 < depth_threshold:

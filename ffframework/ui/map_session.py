@@ -372,7 +372,7 @@ class MapSession(LiveSession):
                     status=429,
                 )
             names = self._pending_names(self._history[-1].class_names)
-            limit = getattr(self.map.scene, "max_classes", None)
+            limit = self.map.scene.max_classes
             if name not in names and limit is not None and len(names) >= int(limit):
                 raise SessionError(
                     f"the map's semantic head is full ({limit} classes); "

@@ -308,7 +308,7 @@ class SystemSession(LiveSession):
         return {names[i]: int(c) for i, c in zip(ids, counts, strict=True) if i < len(names)}
 
     def _class_limit(self) -> int | None:
-        limit = getattr(self.system.scene, "max_classes", None)
+        limit = self.system.scene.max_classes
         return None if limit is None else int(limit)
 
     def add_click(self, keyframe: int, u: float, v: float, cls: str) -> dict[str, Any]:

@@ -83,8 +83,9 @@ def test_feature_nn_readout_gives_each_clicked_pixel_its_class(field):
     refit_head(head, state)
     assert head.class_names == ["a", "b", "c"] and head.anchors.shape == (3, 6)
     pred = segment_view(
-        head, state.scene, state.renderer, INTR, kf.pose(), state.near, state.far, depth=kf.depth
-    )
+        head, state.scene, state.renderer, INTR, kf.pose(), state.near, state.far,
+        depth=kf.depth, readout="full",
+    )  # fmt: skip
     assert pred.shape == (12, 16)
     for i, (u, v, _) in enumerate(CLICKS):
         assert pred[int(v), int(u)] == i  # the pixel's ray is the click ray: its own anchor wins
@@ -100,11 +101,13 @@ def test_one_render_serves_every_head_and_chunking_does_not_matter(field):
     for h in heads.values():
         refit_head(h, state)
     a = classify_view(
-        heads, state.scene, state.renderer, INTR, kf.pose(), 0.1, 4.0, depth=kf.depth, chunk=4096
-    )
+        heads, state.scene, state.renderer, INTR, kf.pose(), 0.1, 4.0, depth=kf.depth, chunk=4096,
+        readout="full",
+    )  # fmt: skip
     b = classify_view(
-        heads, state.scene, state.renderer, INTR, kf.pose(), 0.1, 4.0, depth=kf.depth, chunk=7
-    )
+        heads, state.scene, state.renderer, INTR, kf.pose(), 0.1, 4.0, depth=kf.depth, chunk=7,
+        readout="full",
+    )  # fmt: skip
     for name in heads:
         assert_labels_agree(a[name], b[name])  # other chunking: near ties may flip
         assert ((a[name] >= 0) & (a[name] < 3)).all()

@@ -93,7 +93,7 @@ def _heads(scene, renderer, pose, depth, seed, centre=None):
 def test_fast_readout_agrees_with_the_full_render(score):
     scene, renderer, pose, depth = _view(TEST_SEED)
     heads = _heads(scene, renderer, pose, depth, TEST_SEED)
-    full = classify_view(heads, scene, renderer, INTR, pose, 0.1, 4.0, depth=depth)
+    full = classify_view(heads, scene, renderer, INTR, pose, 0.1, 4.0, depth=depth, readout="full")
     fast = classify_view(
         heads, scene, renderer, INTR, pose, 0.1, 4.0, depth=depth, readout="fast", hole_stride=2
     )
@@ -108,7 +108,9 @@ def test_fast_readout_agrees_with_the_full_render(score):
 def test_band_pixels_match_the_full_render_and_holes_are_filled():
     scene, renderer, pose, depth = _view(TEST_SEED)
     full = render_frame(renderer, scene, INTR, pose, 0.1, 4.0, depth=depth)
-    fast = readout_image(renderer, scene, INTR, pose, 0.1, 4.0, depth=depth, hole_stride=4)
+    fast = readout_image(
+        renderer, scene, INTR, pose, 0.1, 4.0, depth=depth, band_samples=4, hole_stride=4
+    )
     assert set(fast) == set(full)
     for key in full:
         assert fast[key].shape == full[key].shape, key

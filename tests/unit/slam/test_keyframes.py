@@ -27,14 +27,14 @@ def _tr(good=None, diverged=False):
 
 
 def test_imap_rule_uses_the_good_fraction():
-    pol = ImapKeyframePolicy(min_good_fraction=0.65)
+    pol = ImapKeyframePolicy(min_good_fraction=0.65, max_interval=0)  # the paper's rule alone
     st = _state(1)
     f = room_frame(12, look_pose(0, 0, 0))
     assert pol.should_add(f, _tr(0.5), st)
     assert not pol.should_add(f, _tr(0.9), st)
     assert not pol.should_add(f, _tr(0.1, diverged=True), st)
     assert pol.should_add(f, _tr(0.9), _state(0))  # the first frame always
-    assert not ImapKeyframePolicy(min_interval=5).should_add(
+    assert not ImapKeyframePolicy(min_interval=5, max_interval=0).should_add(
         room_frame(3, look_pose(0, 0, 0)), _tr(0.1), st
     )
 
@@ -43,7 +43,8 @@ def test_imap_max_interval_adds_a_keyframe_the_map_explains_well():
     st = _state(1)  # newest keyframe at frame 0
     pol = ImapKeyframePolicy(max_interval=8)
     well = _tr(0.95)  # the map explains the frame: the paper's rule alone says no
-    assert not ImapKeyframePolicy().should_add(room_frame(8, look_pose(0, 0, 0)), well, st)
+    paper = ImapKeyframePolicy(max_interval=0)  # the paper's rule alone
+    assert not paper.should_add(room_frame(8, look_pose(0, 0, 0)), well, st)
     assert not pol.should_add(room_frame(7, look_pose(0, 0, 0)), well, st)
     assert pol.should_add(room_frame(8, look_pose(0, 0, 0)), well, st)
     assert not pol.should_add(room_frame(9, look_pose(0, 0, 0)), _tr(0.95, diverged=True), st)
