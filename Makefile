@@ -30,10 +30,10 @@ lint: setup
 	$(BIN)/ruff format --check ffframework plugins tests
 
 bench: setup
-	$(BIN)/ffusion bench render --out docs/bench/render.json
-	$(BIN)/ffusion bench frontend --out docs/bench/frontend.json
-	$(BIN)/ffusion bench viz --out docs/bench/viz.json
-	$(BIN)/ffusion bench slam --out docs/bench/slam.json
+	$(BIN)/ffusion bench render --out docs/bench/render.json --table docs/benchmarks.md
+	$(BIN)/ffusion bench frontend --out docs/bench/frontend.json --table docs/benchmarks.md
+	$(BIN)/ffusion bench viz --out docs/bench/viz.json --table docs/benchmarks.md
+	$(BIN)/ffusion bench slam --out docs/bench/slam.json --table docs/benchmarks.md
 
 clean:
 	rm -rf outputs .pytest_cache .venv-latest

@@ -5,7 +5,7 @@ weights of the real ViT-S/16 shape, since its checkpoint is user-supplied: speed
 not depend on the weight values), run ``--warmup`` times, then timed ``--repeats``
 times on one frame already on the device (synchronising CUDA); the median, 90th
 percentile and minimum are reported.
-Results go to ``--out`` (JSON) and to the ``frontend`` section of ``docs/benchmarks.md``.
+Results go to ``--out`` (JSON) and, with ``--table PAGE``, the ``frontend`` section of ``PAGE``.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from ffframework.bench.report import add_table_argument
 
 DEFAULT_OPTIONS = (
     "efficientnet_lite0",
@@ -41,10 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=10, help="timed runs (default 10)")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--docs-page", default=None, help="benchmarks page to update (default docs/benchmarks.md)"
-    )
-    p.add_argument("--no-docs", action="store_true", help="do not touch the benchmarks page")
+    add_table_argument(p)
     return p
 
 
@@ -133,8 +132,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "records": records,
     }
     write_json(args.out, result)
-    if not args.no_docs:
-        update_docs_section("frontend", docs_body(result, args.out), args.docs_page)
+    if args.table:
+        update_docs_section("frontend", docs_body(result, args.out), args.table)
     return 0
 
 

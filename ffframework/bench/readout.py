@@ -14,7 +14,7 @@ seconds and process CPU seconds, on ``--threads`` torch threads (one core by def
 the target is stated). Whether a readout keeps the mIoU is measured by ``ffusion eval``
 (``docs/results.md``), not here.
 
-Writes ``--out`` (JSON) and the ``readout`` section of ``docs/benchmarks.md``.
+Writes ``--out`` (JSON) and, with ``--table PAGE``, the ``readout`` section of ``PAGE``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ import statistics
 import time
 from collections.abc import Sequence
 from typing import Any
+
+from ffframework.bench.report import add_table_argument
 
 __all__ = ["CASES", "main", "make_view", "time_case"]
 
@@ -105,7 +107,7 @@ def time_case(fn: Any, warmup: int, repeats: int) -> tuple[float, float, list[fl
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ffusion bench readout", description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="docs/bench/readout.json", help="JSON output file")
+    p.add_argument("--out", required=True, help="JSON file to write")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--holes", type=float, default=0.1, help="share of pixels without depth")
@@ -116,10 +118,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--full-repeats", type=int, default=1, help="timed runs of the full readout")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--docs-page", default=None, help="benchmarks page to update (default docs/benchmarks.md)"
-    )
-    p.add_argument("--no-docs", action="store_true", help="do not rewrite docs/benchmarks.md")
+    add_table_argument(p)
     p.add_argument("overrides", nargs="*", help="Hydra overrides of conf/run.yaml (the map)")
     return p
 
@@ -174,8 +173,8 @@ def main(argv: Sequence[str]) -> int:
         info["load_average_after"] = load_average()
         write_json(ns.out, {"benchmark": "readout", "machine": info, "records": records,
                             "overrides": list(ns.overrides)})  # fmt: skip
-    if not ns.no_docs:
-        update_docs_section("readout", _body(records, info, ns, cfg), ns.docs_page)
+    if ns.table:
+        update_docs_section("readout", _body(records, info, ns, cfg), ns.table)
     return 0
 
 

@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ffframework.bench.report import add_table_argument
+
 KS = (0, 64, 384, 1280, 1536)
 RENDERERS = ("naive", "latent")
 HIDDEN = 256
@@ -365,7 +367,7 @@ def _target_lines(
 
 
 def render_markdown(result: dict[str, Any]) -> str:
-    """The body of the ``render`` section of ``docs/benchmarks.md``."""
+    """The tables of the ``render`` section (``--table PAGE``)."""
     from ffframework.bench.report import markdown_table
 
     m = result["machine"]
@@ -394,9 +396,7 @@ def render_markdown(result: dict[str, Any]) -> str:
         + f" A lone ({cfg['rays'] * cfg['n_coarse']} x {HIDDEN}) @ ({HIDDEN} x {HIDDEN}) matmul, "
         f"the MLP's own layer shape, runs at {result['layer_shape_gflops']:.0f} GFLOP/s "
         f"({result['layer_shape_gflops'] / result['records'][0]['machine_gflops']:.2f}x the "
-        "square matmul): the ceiling for `mlp_frac` without a different kernel."
-        + " `x_geometry` = step / geometry-only step (median of both k = 0 rows, which are the "
-        "same network).",
+        "square matmul). `x_geometry` = step / geometry-only step (median of both k = 0 rows).",
         "",
     ]
     rows = []
@@ -471,22 +471,6 @@ def render_markdown(result: dict[str, Any]) -> str:
                 result["encoder_records"], ["encoder", "out_dim", "params", "fwd_bwd_ms"]
             )
         )
-    lines += [
-        "",
-        "Caveats: on CPU the 2 cores are shared with other jobs (other sessions' tests and "
-        "runs), so absolute times are noisy (per-round samples are in the JSON); round-robin "
-        "rounds keep the *ratios* comparable. `achieved_gflops` charges everything else in the "
-        "step (encoding, sampling, compositing, Adam) to the MLP, so it is a lower bound of the "
-        "matmul efficiency. The k = 0 rows are the same geometry-only network for both "
-        "renderers (no feature head). Latent rendering uses the last hidden activation as the "
-        "h-dim latent (`latent_head=auto`), so its per-sample cost does not grow with k; naive "
-        "rendering adds a 256 x k head per sample: at k = 1536 about as many FLOPs as the whole "
-        "trunk (with the 423-dim off-axis input), so FLOPs alone predict naive ~2x latent "
-        "(see `step_gflop` in the JSON); beyond that only memory traffic can add. The hash "
-        "grid is plain PyTorch (no fused CUDA kernels and no tiny MLP, the sources of "
-        "Instant-NGP's speed): its 32 features shrink the MLP's first and skip layers, but its "
-        "gathers and scatters cost more than the sin/cos encoding.",
-    ]
     return "\n".join(lines)
 
 
@@ -497,7 +481,55 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Run the benchmark described by parsed ``args``; returns the JSON-able result."""
     import torch
 
+    device = _check_device(args)
+    torch.manual_seed(0)
+    batch = make_batch(args.rays, device)
+    ks = [int(k) for k in args.ks]
+    settings = {"n_coarse": args.n_coarse, "n_fine": args.n_fine}
+    cases = [make_case(r, k, batch, device, **settings) for k in ks for r in RENDERERS]
+    hash_cases = []
+    if not args.no_hash_grid:
+        hash_cases = [
+            make_case("latent", k, batch, device, encoder="hash_grid", **settings)
+            for k in (0, max(ks))
+        ]
+    machine, layer = _timed_rounds(args, cases + hash_cases, device)
+    mems: dict[int, float | None] = {}
+    method = ""
+    for c in cases + hash_cases:
+        mems[id(c)], method = measure_peak_mb(c.step, device)
+    rates = (statistics.median(machine), statistics.median(layer))
+    records = _step_records(cases, mems, rates, args.timer, device)
+    hash_records = _hash_records(hash_cases, records, mems, rates[0], device)
+    enc_recs = encoder_records(
+        args.rays * (args.n_coarse + args.n_fine), device, args.repeats, args.timer
+    )
+    result = {
+        "benchmark": "render",
+        "machine": _machine(device),
+        "config": _config(args, ks, torch.get_num_threads()),
+        "memory_method": method,
+        "flops_method": "3 x analytic forward matmul FLOPs "
+        "(2*in*out per linear per sample, + 2*h*k per ray for G)",
+        "layer_shape_gflops": statistics.median(layer),
+        "records": records,
+        "hash_grid_records": hash_records,
+        "encoder_records": enc_recs,
+    }
+    result["machine_gflops_per_round"] = machine
+    result["targets"] = _target_lines(records, machine)
+    return result
+
+
+def _machine(device: str) -> dict[str, Any]:
     from ffframework.bench.report import machine_info
+
+    return machine_info(device)
+
+
+def _check_device(args: argparse.Namespace) -> str:
+    """The device to run on, after the thread count is set; exits on an impossible request."""
+    import torch
 
     device = args.device
     if args.threads:
@@ -506,29 +538,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise SystemExit("ffusion bench render: --timer cpu measures CPU time; use wall on CUDA")
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise SystemExit("ffusion bench render: --device cuda requested but CUDA is not available")
-    torch.manual_seed(0)
-    batch = make_batch(args.rays, device)
-    ks = [int(k) for k in args.ks]
-    cases = [
-        make_case(r, k, batch, device, n_coarse=args.n_coarse, n_fine=args.n_fine)
-        for k in ks
-        for r in RENDERERS
-    ]
-    hash_cases = []
-    if not args.no_hash_grid:
-        hash_cases = [
-            make_case(
-                "latent",
-                k,
-                batch,
-                device,
-                encoder="hash_grid",
-                n_coarse=args.n_coarse,
-                n_fine=args.n_fine,
-            )
-            for k in (0, max(ks))
-        ]
-    all_cases = cases + hash_cases
+    return device
+
+
+def _timed_rounds(
+    args: argparse.Namespace, all_cases: list[Any], device: str
+) -> tuple[list[float], list[float]]:
+    """Warm-up and timed round-robin rounds; each case's times are appended to it.
+
+    Returns:
+        ``(machine matmul GFLOP/s, layer-shape matmul GFLOP/s)`` of every timed round.
+    """
     machine: list[float] = []
     layer: list[float] = []
     n_pts = args.rays * args.n_coarse  # the coarse pass's (N*S, 256) @ (256, 256) layer shape
@@ -549,12 +569,21 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 c.times.append(cpu if args.timer == "cpu" else wall)
         if args.verbose:
             print(f"round {rnd + 1}/{args.warmup + args.repeats} done", file=sys.stderr)
-    machine_gflops = statistics.median(machine)
-    layer_gflops = statistics.median(layer)
-    mems: dict[int, float | None] = {}
-    method = ""
-    for c in all_cases:
-        mems[id(c)], method = measure_peak_mb(c.step, device)
+    return machine, layer
+
+
+def _step_records(
+    cases: list[Any],
+    mems: dict[int, float | None],
+    rates: tuple[float, float],
+    timer: str,
+    device: str,
+) -> list[dict[str, Any]]:
+    """One record per (renderer, k) case with the off-axis encoder.
+
+    ``rates``: the machine's and the layer-shape matmul GFLOP/s (medians of the rounds).
+    """
+    machine_gflops, layer_gflops = rates
     # k = 0 is the same geometry-only network for both renderers: pool its samples
     geo_ms = 1e3 * statistics.median([t for c in cases if c.k == 0 for t in c.times])
     records = []
@@ -572,7 +601,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "step_cpu_ms": 1e3 * statistics.median(c.cpu),
                 "step_wall_ms_all": [1e3 * t for t in c.wall],
                 "step_cpu_ms_all": [1e3 * t for t in c.cpu],
-                "timer": args.timer,
+                "timer": timer,
                 "peak_mem_mb": mems[id(c)],
                 "achieved_gflops": c.flops / step_s / 1e9,
                 "machine_gflops": machine_gflops,
@@ -584,11 +613,22 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "device": device,
             }
         )
+    return records
+
+
+def _hash_records(
+    hash_cases: list[Any],
+    records: list[dict[str, Any]],
+    mems: dict[int, float | None],
+    machine_gflops: float,
+    device: str,
+) -> list[dict[str, Any]]:
+    """One record per hash-grid case, its step relative to the off-axis one of the same k."""
     off_axis_ms = {r["k"]: r["step_ms"] for r in records if r["renderer"] == "latent"}
-    hash_records = []
+    out = []
     for c in hash_cases:
         step_s = statistics.median(c.times)
-        hash_records.append(
+        out.append(
             {
                 "renderer": c.renderer,
                 "k": c.k,
@@ -602,38 +642,26 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "device": device,
             }
         )
-    enc_recs = encoder_records(
-        args.rays * (args.n_coarse + args.n_fine), device, args.repeats, args.timer
-    )
+    return out
+
+
+def _config(args: argparse.Namespace, ks: list[int], threads: int) -> dict[str, Any]:
+    """The settings the result was measured with (and the command that reproduces it)."""
     command = "ffusion bench render " + " ".join(args.argv)
-    result = {
-        "benchmark": "render",
-        "machine": machine_info(device),
-        "config": {
-            "command": command.strip(),
-            "rays": args.rays,
-            "n_coarse": args.n_coarse,
-            "n_fine": args.n_fine,
-            "repeats": args.repeats,
-            "warmup": args.warmup,
-            "ks": ks,
-            "hidden_dim": HIDDEN,
-            "keyframes": N_KEYFRAMES,
-            "matmul_size": args.matmul_size,
-            "timer": args.timer,
-            "threads": torch.get_num_threads(),
-        },
-        "memory_method": method,
-        "flops_method": "3 x analytic forward matmul FLOPs "
-        "(2*in*out per linear per sample, + 2*h*k per ray for G)",
-        "layer_shape_gflops": layer_gflops,
-        "records": records,
-        "hash_grid_records": hash_records,
-        "encoder_records": enc_recs,
+    return {
+        "command": command.strip(),
+        "rays": args.rays,
+        "n_coarse": args.n_coarse,
+        "n_fine": args.n_fine,
+        "repeats": args.repeats,
+        "warmup": args.warmup,
+        "ks": ks,
+        "hidden_dim": HIDDEN,
+        "keyframes": N_KEYFRAMES,
+        "matmul_size": args.matmul_size,
+        "timer": args.timer,
+        "threads": threads,
     }
-    result["machine_gflops_per_round"] = machine
-    result["targets"] = _target_lines(records, machine)
-    return result
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -661,10 +689,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="wall clock, or process CPU time (robust on a shared CPU with --threads 1)",
     )
     p.add_argument("--no-hash-grid", action="store_true", help="skip the hash-grid step records")
-    p.add_argument(
-        "--docs", default=None, help="benchmarks page to update (default docs/benchmarks.md)"
-    )
-    p.add_argument("--no-docs", action="store_true", help="do not update the benchmarks page")
+    add_table_argument(p)
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -689,8 +714,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.ks = [0, *args.ks]  # the geometry-only baseline is always measured
     result = run(args)
     write_json(args.out, result)
-    if not args.no_docs:
-        update_docs_section("render", render_markdown(result), args.docs)
+    if args.table:
+        update_docs_section("render", render_markdown(result), args.table)
     for t in result["targets"]:
         print(f"{t['target']}: {t['measured']} ({'reached' if t['reached'] else 'NOT reached'})")
     print(f"wrote {args.out}")

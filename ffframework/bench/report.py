@@ -1,12 +1,15 @@
-"""Writing benchmark results: a JSON file and a marked section of ``docs/benchmarks.md``.
+"""Writing benchmark results: a JSON file, and a markdown table when asked for.
 
-Every benchmark (``ffusion bench NAME``) writes its records as JSON to ``--out``
-and replaces the text between ``<!-- bench:NAME -->`` and ``<!-- /bench:NAME -->``
-in the benchmarks page, so the page always shows the latest measured numbers.
+Every benchmark (``ffusion bench NAME``) writes its records as JSON to ``--out``; with
+``--table PAGE`` it also replaces the text between ``<!-- bench:NAME -->`` and
+``<!-- /bench:NAME -->`` of ``PAGE`` (created when missing) with its tables. Both paths
+are the user's: nothing is written next to the installed package. The project's own
+``docs/benchmarks.md`` is refreshed by ``make bench``, which passes it as ``--table``.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 from datetime import datetime, timezone
@@ -17,7 +20,7 @@ from ffframework.io.atomic import write_json
 from ffframework.io.tables import markdown_table
 
 __all__ = [
-    "DOCS_PAGE",
+    "add_table_argument",
     "load_average",
     "machine_info",
     "markdown_table",
@@ -25,7 +28,24 @@ __all__ = [
     "write_json",
 ]
 
-DOCS_PAGE = Path(__file__).resolve().parents[2] / "docs" / "benchmarks.md"
+
+def add_table_argument(parser: argparse.ArgumentParser) -> None:
+    """``--table PAGE``: also write the tables into PAGE's section (``args.table``, or None).
+
+    ``--docs-page`` and ``--docs`` are older names of it; ``--no-docs`` is accepted and
+    does nothing (writing no table is the default).
+    """
+    parser.add_argument(
+        "--table",
+        "--docs-page",
+        "--docs",
+        dest="table",
+        default=None,
+        metavar="PAGE",
+        help="also write the results as markdown tables into the <!-- bench:NAME --> section "
+        "of PAGE (e.g. docs/benchmarks.md; created when missing)",
+    )
+    parser.add_argument("--no-docs", action="store_true", help=argparse.SUPPRESS)
 
 
 def load_average() -> float | None:
@@ -54,9 +74,9 @@ def machine_info(device: str = "cpu") -> dict[str, Any]:
     return info
 
 
-def update_docs_section(name: str, body: str, page: str | os.PathLike[str] | None = None) -> Path:
-    """Replace (or append) the ``<!-- bench:NAME -->`` section of the benchmarks page."""
-    page = Path(page) if page is not None else DOCS_PAGE
+def update_docs_section(name: str, body: str, page: str | os.PathLike[str]) -> Path:
+    """Replace (or append) the ``<!-- bench:NAME -->`` section of the markdown file ``page``."""
+    page = Path(page)
     start, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
     text = page.read_text() if page.exists() else "# Benchmarks\n"
     block = f"{start}\n{body.rstrip()}\n{end}"

@@ -23,7 +23,7 @@ of sensor time (:class:`PingPong`) for steadier rates; the turn at each end is a
 instantaneous reversal that the constant-velocity prediction cannot follow, so the
 ATE of such runs is not meaningful.
 
-Writes ``--out`` (JSON) and the ``slam`` section of ``docs/benchmarks.md``.
+Writes ``--out`` (JSON) and, with ``--table PAGE``, the ``slam`` section of ``PAGE``.
 """
 
 from __future__ import annotations
@@ -239,7 +239,7 @@ def _mean(xs: Sequence[float]) -> float:
     return sum(xs) / len(xs) if xs else math.nan
 
 
-def _body(records: list[dict[str, Any]], info: dict[str, Any], note: str) -> str:
+def _body(records: list[dict[str, Any]], info: dict[str, Any]) -> str:
     from ffframework.bench.report import markdown_table
 
     cols = [
@@ -283,73 +283,15 @@ def _body(records: list[dict[str, Any]], info: dict[str, Any], note: str) -> str
             "",
             markdown_table(records, cols),
             "",
-            note.strip(),
-            "",
             "Reproduce: `ffusion bench slam --out docs/bench/slam.json`.",
         ]
     )
 
 
-NOTE = """
-**Where the time goes** (2026-12-17, a fresh 2-core AMD EPYC machine with nothing else
-running, the defaults of `conf/run.yaml`: h = 128, off-axis encoding, 8 + 4
-depth-guided samples per mapping ray, 3 mapping steps per frame over a window of up to
-5 frames, EfficientNet-Lite0 at 640x480). A lockstep frame costs 1.5-1.6 s all in: the
-mapping round 1.16-1.20 s (`map_round_ms`: 3 steps of 1,500 rays x 12 samples, four
-fifths of it the MLP's forward and backward passes, "Where a mapping step's time goes"
-below), the front-end 0.16 s (`features_ms`), the odometry 32 ms (`track_ms`) and the
-7 s bootstrap spread over 50 frames (0.14 s). The 0.5 s target therefore needs less
-mapping per frame, not a faster tracker: with `map_every=4` (a round every 4th frame and
-on every keyframe; the rows so named, `--skip-realtime --trackers rgbd_odometry
-map_every=4`) office-b and icl-livingroom-micro run at 0.50 and 0.48 s per frame and
-meet both lockstep targets (ATE 1.14 and 0.56 cm), at a cost in the map (fidelity
-cosine 0.05-0.07 lower, agreement 3-7 points lower); office-a takes 12 keyframes,
-each mapped, and stays at 0.80 s. office-a misses the 2 cm target with every tracker and
-budget (3.4-3.5 cm; its reference poses are themselves a reconstruction).
-
-**The tracker options.** `rgbd_odometry` (the default, frame to keyframe) tracks at
-31-43 Hz in lockstep. `hybrid` adds 0.3 s of iMAP iterations per frame and changes the
-ATE by 0.1 cm or less. `imap` (20 iterations x 200 pixels through the map per frame)
-runs at 1 Hz and drifts to 4.9-6.2 cm over 50 frames against the CPU-sized map: it is the
-faithful option for `preset=paper` on a GPU, not for this machine.
-
-**Real time.** Each realtime case streams 50 frames at the recorded 30 Hz (1.7 s). The
-odometry tracks at 14.7-17.4 Hz there (icl-livingroom-micro just under the 15 Hz target;
-half its lockstep rate: the mapping thread and
-Open3D's own threads share the two cores) and drops the frames that arrive while it is
-busy (33-35 of 50); its ATE is that of lockstep on office-b and icl (1.14 and 0.43 cm).
-The default mapping round (3 steps plus the front-end pass of the newest frame) runs at
-0.84-0.86 Hz, so **the 2 Hz mapping target is missed by the defaults**: it needs a step
-of about 0.1 s, a third of today's. **`preset=fast`** (`conf/preset/fast.yaml`: h = 64,
-Fourier encoding, 100 + 50 rays per frame, 3 window frames, 5 steps per round) with the
-odometry **meets all three realtime targets on office-b and icl-livingroom-micro**
-(15.9-18.4 Hz tracking, 3.1-3.7 Hz mapping with features fused, ATE 0.39-1.12 cm; the
-benchmark runs the fast cases on the first sequence, office-b and icl were run with
-`--skip-lockstep --trackers rgbd_odometry --sequences sun3d-office-b,icl-livingroom-micro`
-and the preset's values as overrides, so office-b's fast case appears twice) and misses
-the ATE on office-a (6.5 cm; 3.4 cm even in lockstep). The price is the map: a 64-wide
-network fed a third of the rays, which these rate figures do not score (docs/results.md
-for labelling with the defaults). `imap` and `hybrid`
-track at 0.7-5 Hz in real time, see one frame in five or fewer and drift (4.3-29 cm).
-
-**Earlier findings that still hold.** Two torch threads per process on a machine busy
-with other work make OpenMP oversubscribe and run 5-10x slower than one (`threads=1`).
-Depth beyond `far` (these sequences reach 7 m) dominated the tracking loss of the first
-runs of this benchmark (24.6 cm on office-b); such depth is treated as invalid. With the
-paper's keyframe rule (normalised depth error < 0.1 for < 65 % of pixels) the slowly
-moving office sequences need no keyframe beyond the first in 50 frames;
-`keyframe.max_interval=8` adds one every 8 frames. A heavier feature loss
-(`mapper.feature_weight=10`, chosen for labelling) shares the MLP trunk with the
-geometry and cost up to 1.3 cm of ATE with the iMAP tracker; for geometry alone:
-`ffusion bench slam mapper.feature_weight=1`.
-
-No GPU was lent to this project's sessions this round: `device=cuda` is not measured.
-"""
-
-
 def main(argv: Sequence[str]) -> int:
     """Run the benchmark; ``--help`` lists the options."""
     from ffframework.bench.report import (
+        add_table_argument,
         load_average,
         machine_info,
         update_docs_section,
@@ -357,7 +299,7 @@ def main(argv: Sequence[str]) -> int:
     )
 
     p = argparse.ArgumentParser(prog="ffusion bench slam", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default="docs/bench/slam.json", help="JSON output file")
+    p.add_argument("--out", required=True, help="JSON file to write")
     p.add_argument(
         "--data", default=None, help="folder holding the sequences (default ../shared/data)"
     )
@@ -377,15 +319,18 @@ def main(argv: Sequence[str]) -> int:
     )
     p.add_argument("--skip-lockstep", action="store_true")
     p.add_argument("--skip-realtime", action="store_true")
-    p.add_argument("--no-docs", action="store_true", help="do not rewrite docs/benchmarks.md")
-    p.add_argument("--from-json", default=None, help="only rewrite the docs section from this JSON")
+    add_table_argument(p)
+    p.add_argument("--from-json", default=None, help="only write --table's section from this JSON")
     p.add_argument("overrides", nargs="*", help="extra Hydra overrides for every case (key=value)")
     ns = p.parse_args(list(argv))
     if ns.from_json:
         import json
 
         saved = json.loads(Path(ns.from_json).read_text())
-        update_docs_section("slam", _body(saved["records"], saved["machine"], NOTE))
+        if not ns.table:
+            print("ffusion bench slam: --from-json writes a table: give --table PAGE")
+            return 2
+        update_docs_section("slam", _body(saved["records"], saved["machine"]), ns.table)
         return 0
     data = Path(ns.data) if ns.data else _shared_data()
     sequences = [q.strip() for q in ns.sequences.split(",") if q.strip()]
@@ -454,8 +399,8 @@ def main(argv: Sequence[str]) -> int:
                     record(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
     info["load_average_after"] = load_average()
     write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
-    if not ns.no_docs:
-        update_docs_section("slam", _body(records, info, NOTE))
+    if ns.table:
+        update_docs_section("slam", _body(records, info), ns.table)
     return 0
 
 

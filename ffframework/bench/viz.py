@@ -5,7 +5,7 @@ can pass its own); :func:`logging_cost` builds synthetic 640x480 items (input co
 and depth, a ready render of features and semantics, a labelled map) and measures a
 visualiser option under several throttling settings; ``--with-map-render`` adds a
 case where the visualiser renders a default-size map itself (what ``state`` costs).
-Results go to ``--out`` (JSON) and the ``viz`` section of ``docs/benchmarks.md``.
+Results go to ``--out`` (JSON) and, with ``--table PAGE``, the ``viz`` section of ``PAGE``.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ffframework.bench.report import add_table_argument
 from ffframework.interfaces import Frame, Intrinsics, Visualizer
 
 
@@ -247,8 +248,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--with-map-render", action="store_true", help="add the self-rendering case")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--docs-page", default=None, help="benchmarks page (default docs/benchmarks.md)")
-    p.add_argument("--no-docs", action="store_true", help="do not touch the benchmarks page")
+    add_table_argument(p)
     return p
 
 
@@ -301,8 +301,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "`viz.map_every_n_frames`, `viz.render_downscale`, `viz.image_downscale`, "
         "`viz.jpeg_quality`.\n\n" + markdown_table(records, cols)
     )
-    if not args.no_docs:
-        update_docs_section("viz", body, args.docs_page)
+    if args.table:
+        update_docs_section("viz", body, args.table)
     for r in records:
         print(f"{r['case']:<62} {r['ms_mean']:8.1f} ms/frame")
     return 0

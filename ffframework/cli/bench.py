@@ -1,7 +1,8 @@
 """``ffusion bench NAME ...``: dispatch to the benchmark modules.
 
 Each benchmark is a module with ``main(argv) -> int`` that takes at least
-``--out FILE`` (JSON) and updates its table in ``docs/benchmarks.md``.
+``--out FILE`` (JSON) and, with ``--table PAGE``, writes its tables into ``PAGE``
+(``make bench`` passes ``docs/benchmarks.md``).
 """
 
 from __future__ import annotations
