@@ -22,15 +22,10 @@ defaults:
 scene:
   hidden_dim: 128
 renderer:
-  # 8 + 4 samples per mapping ray: measured against 16 + 8 (docs/results.md) at equal
-  # mIoU on the demo scene and the shelf, for half the cost of a mapping step.
+  # 8 + 4 samples per mapping ray (why: docs/results.md, "Ablations")
   n_coarse: 8
   n_fine: 4
   sampling: depth_guided   # fine samples in a band around the measured depth (hierarchical elsewhere)
-  # G stays the paper's one linear layer (decoder_hidden: 0). renderer.decoder_hidden=256
-  # (Linear -> ReLU -> Linear) wins 4 points on the real shelf but loses 1.6 on the demo and
-  # makes the synthetic test scenes' scores fragile (docs/results.md, "Decoder, targets and
-  # centring"): an option for real data, not the default.
 
 hydra:
   job:

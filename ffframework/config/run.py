@@ -21,7 +21,7 @@ Nothing here imports torch: composing a config stays fast.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import StrEnum
 from typing import Any
 
@@ -314,6 +314,21 @@ def label_web_node() -> dict[str, Any]:
     return {key: getattr(defaults, key) for key in LABEL_WEB_KEYS}
 
 
+def eval_schema_node() -> Any:
+    """:class:`EvalRunConfig` with every key of the run left MISSING (only ``eval`` is new).
+
+    ``eval.yaml`` merges it after the composed ``run`` config; a MISSING value does not
+    replace the one it is merged onto, so what ``run`` composed (``run.yaml`` and its
+    ``preset``, e.g. ``preset=cpu_eval``) is kept, and the node still types ``eval``.
+    """
+    from omegaconf import OmegaConf
+
+    node = OmegaConf.structured(EvalRunConfig)
+    for f in fields(RunConfig):
+        node[f.name] = MISSING
+    return node
+
+
 def register() -> None:
     """Store the schemas in Hydra's ConfigStore.
 
@@ -325,5 +340,5 @@ def register() -> None:
 
     cs = ConfigStore.instance()
     cs.store(name="run_schema", node=RunConfig)
-    cs.store(name="eval_schema", node=EvalRunConfig)
+    cs.store(name="eval_schema", node=eval_schema_node())
     cs.store(group="shared", name="web", node=label_web_node(), package="web")

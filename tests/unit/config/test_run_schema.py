@@ -259,6 +259,27 @@ def test_the_paper_preset_restores_the_published_configuration(run_cfg):
         compose_config("run", ["preset=fastest"])
 
 
+def test_eval_keeps_every_key_a_preset_sets(run_cfg):
+    """``ffusion eval preset=NAME`` applies the preset's run-level keys, not only components."""
+    paper = compose_config("eval", ["preset=paper"])
+    assert (paper.segmentation.readout, paper.segmentation.holes) == ("full", "map")
+    cpu = compose_config("eval", ["experiment=coverage", "preset=cpu_eval"])
+    assert cpu.tracker._target_.endswith("ImapTracker") and cpu.keyframe.n == 4
+    assert (cpu.tracker.n_coarse, cpu.tracker.n_fine, cpu.tracker.iterations) == (16, 8, 30)
+    assert (cpu.mapper.iterations, cpu.mapper.window, cpu.mapper.bootstrap_iterations) == (
+        10,
+        4,
+        300,
+    )
+    assert (cpu.mapper.feature_rays_per_frame, cpu.threads) == (50, 1)
+    # the experiment's and the command line's values still come after the preset's
+    assert cpu.eval.name == "coverage"
+    assert compose_config("eval", ["preset=cpu_eval", "threads=2"]).threads == 2
+    # without a preset, eval takes the run's values
+    plain = compose_config("eval", [])
+    assert plain.mapper.iterations == run_cfg.mapper.iterations and plain.threads is None
+
+
 def test_the_fast_preset_shrinks_the_map_and_keeps_the_rest(run_cfg):
     fast = compose_config("run", ["preset=fast"])
     assert fast.scene.hidden_dim == 64 and fast.encoder._target_.endswith("FourierEncoder")
