@@ -370,9 +370,52 @@ def render_markdown(result: dict[str, Any]) -> str:
     """The tables of the ``render`` section (``--table PAGE``)."""
     from ffframework.bench.report import markdown_table
 
+    rows = [
+        {
+            **r,
+            "x_geometry": r["step_ms"] / r["geometry_step_ms"],
+            "mlp_frac": r["achieved_gflops"] / r["machine_gflops"],
+        }
+        for r in result["records"]
+    ]
+    cols = [
+        "renderer",
+        "k",
+        "step_ms",
+        "x_geometry",
+        "peak_mem_mb",
+        "achieved_gflops",
+        "machine_gflops",
+        "mlp_frac",
+        "scene_params",
+        "renderer_params",
+    ]
+    lines = [*_caption(result), markdown_table(rows, cols)]
+    lines += [
+        "",
+        "Targets (measured, not asserted; `measured` from the medians, `per_round` the range of "
+        "the same ratio within each timed round; a target whose range straddles its threshold "
+        "is not conclusively met or missed):",
+        "",
+        markdown_table(
+            [{**t, "reached": "yes" if t["reached"] else "**no**"} for t in result["targets"]],
+            ["target", "measured", "per_round", "reached"],
+        ),
+    ]
+    return "\n".join(lines + _encoder_tables(result))
+
+
+def _caption(result: dict[str, Any]) -> list[str]:
+    """The section's heading and what one record measured, with the run's settings."""
     m = result["machine"]
     cfg = result["config"]
-    lines = [
+    timer = (
+        "Timer: process CPU time per step (with 1 torch thread this is the compute the step "
+        "costs, robust to other jobs on the shared cores; wall-clock times are in the JSON)."
+        if cfg.get("timer") == "cpu"
+        else "Timer: wall clock."
+    )
+    return [
         "## Render: mapping-step cost, naive vs latent rendering",
         "",
         f"Command: `{cfg['command']}`. Device: {m.get('device_name', m['device'])} "
@@ -387,91 +430,43 @@ def render_markdown(result: dict[str, Any]) -> str:
         "round(s). Memory: "
         f"{result['memory_method']}. FLOPs: analytic matmul FLOPs x 3 (forward + backward); "
         f"machine: dense {cfg['matmul_size']}^3 float32 matmul measured in every round. "
-        + (
-            "Timer: process CPU time per step (with 1 torch thread this is the compute the step "
-            "costs, robust to other jobs on the shared cores; wall-clock times are in the JSON)."
-            if cfg.get("timer") == "cpu"
-            else "Timer: wall clock."
-        )
+        + timer
         + f" A lone ({cfg['rays'] * cfg['n_coarse']} x {HIDDEN}) @ ({HIDDEN} x {HIDDEN}) matmul, "
         f"the MLP's own layer shape, runs at {result['layer_shape_gflops']:.0f} GFLOP/s "
         f"({result['layer_shape_gflops'] / result['records'][0]['machine_gflops']:.2f}x the "
         "square matmul). `x_geometry` = step / geometry-only step (median of both k = 0 rows).",
         "",
     ]
-    rows = []
-    for r in result["records"]:
-        rows.append(
-            {
-                **r,
-                "x_geometry": r["step_ms"] / r["geometry_step_ms"],
-                "mlp_frac": r["achieved_gflops"] / r["machine_gflops"],
-            }
-        )
-    lines.append(
-        markdown_table(
-            rows,
-            [
-                "renderer",
-                "k",
-                "step_ms",
-                "x_geometry",
-                "peak_mem_mb",
-                "achieved_gflops",
-                "machine_gflops",
-                "mlp_frac",
-                "scene_params",
-                "renderer_params",
-            ],
-        )
-    )
-    lines += [
-        "",
-        "Targets (measured, not asserted; `measured` from the medians, `per_round` the range of "
-        "the same ratio within each timed round; a target whose range straddles its threshold "
-        "is not conclusively met or missed):",
-        "",
-    ]
-    lines.append(
-        markdown_table(
-            [{**t, "reached": "yes" if t["reached"] else "**no**"} for t in result["targets"]],
-            ["target", "measured", "per_round", "reached"],
-        )
-    )
+
+
+def _encoder_tables(result: dict[str, Any]) -> list[str]:
+    """The hash-grid step records and the encoders alone, when measured."""
+    from ffframework.bench.report import markdown_table
+
+    lines: list[str] = []
     if result.get("hash_grid_records"):
         lines += [
             "",
             "Hash-grid encoder (speed option), same step with `encoder=hash_grid` "
             "(16 levels x 2 features, 2^16 entries per level, plain PyTorch):",
             "",
-        ]
-        lines.append(
             markdown_table(
                 result["hash_grid_records"],
-                [
-                    "renderer",
-                    "k",
-                    "encoder",
-                    "step_ms",
-                    "x_off_axis",
-                    "peak_mem_mb",
-                    "scene_params",
-                ],
-            )
-        )
+                ["renderer", "k", "encoder", "step_ms", "x_off_axis", "peak_mem_mb"]
+                + ["scene_params"],
+            ),
+        ]
     if result.get("encoder_records"):
         lines += [
             "",
             f"Encoders alone, forward + backward (with point gradients) on "
             f"{result['encoder_records'][0]['points']} points:",
             "",
-        ]
-        lines.append(
             markdown_table(
                 result["encoder_records"], ["encoder", "out_dim", "params", "fwd_bwd_ms"]
-            )
-        )
-    return "\n".join(lines)
+            ),
+        ]
+    return lines
 
 
 # --------------------------------------------------------------------------- main
