@@ -181,7 +181,7 @@ def test_eval_holds_the_runs_values_but_its_own(run_cfg):
             assert OmegaConf.to_container(OmegaConf.create({"v": ev[key]})) == (
                 OmegaConf.to_container(OmegaConf.create({"v": run_cfg[key]}))
             ), key
-    assert ev.progress is False and ev.save_map is False and ev.clicks is None
+    assert ev.progress is True and ev.save_map is False and ev.clicks is None
 
 
 def test_eval_rejects_a_misspelt_run_key():
