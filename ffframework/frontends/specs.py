@@ -8,6 +8,14 @@ from dataclasses import dataclass, field
 
 from ffframework.plugins.spec import PluginSpec
 
+#: Prompt templates of CLIP text queries: scene-level variants of CLIP's ImageNet prompts.
+CLIP_TEMPLATES = (
+    "a photo of a {}.",
+    "a photo of the {}.",
+    "a close-up photo of a {}.",
+    "there is a {} in the scene.",
+    "a {} in a room.",
+)
 _EFFNET = "ffframework.frontends.efficientnet.EfficientNetLiteFrontEnd"
 
 
@@ -133,6 +141,26 @@ class RandomProjectionConfig:
     ignore_border: list[int] = field(default_factory=lambda: [0, 0])
 
 
+@dataclass
+class ClipConfig:
+    """CLIP ViT dense features by MaskCLIP (text-aligned, 512/768-d, stride = patch size).
+
+    Attributes:
+        weights: A Hugging Face ``CLIPModel`` folder (required; nothing is downloaded).
+        scale: Input resolution factor (input then rounded to multiples of the patch size).
+        ignore_border: ``[rows, cols]`` border cells skipped by supervision.
+        normalize: Unit-length features.
+        templates: Prompt templates of text queries (each with one ``{}``).
+    """
+
+    _target_: str = "ffframework.frontends.clip.ClipFrontEnd"
+    weights: str | None = None
+    scale: float = 1.0
+    ignore_border: list[int] = field(default_factory=lambda: [0, 0])
+    normalize: bool = True
+    templates: list[str] = field(default_factory=lambda: list(CLIP_TEMPLATES))
+
+
 SPECS: list[PluginSpec] = [
     PluginSpec(
         "frontend",
@@ -164,6 +192,14 @@ SPECS: list[PluginSpec] = [
         DinoViTS16Config,
         "DINO ViT-S/16 patch tokens: 384-d, stride 16 (official checkpoint from weights=PATH)",
         smoke_factory="ffframework.frontends.dino:smoke_factory",
+    ),
+    PluginSpec(
+        "frontend",
+        "clip",
+        ClipConfig,
+        "CLIP ViT MaskCLIP patch features, text-aligned (HF CLIPModel folder from weights=DIR)",
+        smoke_factory="ffframework.frontends.clip_fixtures:smoke_factory",
+        preflight="ffframework.frontends.clip_weights:preflight",
     ),
     PluginSpec(
         "frontend",
