@@ -3,6 +3,11 @@
 # trains only the semantic head, writes segmentations of the requested frames, the
 # labelled mesh / point cloud and the relabelled map.pt into the output directory.
 #
+# ffusion label map=PATH text="mug,chair" [clicks=FILE] [text_threshold=0.2]
+# Segments the map's views by text (a map fused with frontend=clip; docs/labelling.md):
+# each phrase is a class, a pixel takes the best phrase whose cosine reaches
+# text_threshold, the clicks' classes (if clicks are given, trained in first) elsewhere.
+#
 # ffusion label map=PATH ui=web [clicks=FILE]
 # Serves the click-to-label web page on the map instead (docs/ui.md): every click is
 # trained in with the `train` settings; Save map / Export mesh write map.pt and the
@@ -17,6 +22,10 @@ defaults:
 map: ???              # a saved map (map.pt written by `ffusion run`)
 clicks: null          # JSON/YAML list of {frame, u, v, class}; frames need a pose in the map
                       # (required unless ui=web; with ui=web its clicks are trained in first)
+text: null            # phrases "mug,chair" (or a list): open-vocabulary classes (frontend=clip maps)
+text_threshold: 0.2   # cosine(decoded feature, phrase embedding) from which a pixel takes a phrase
+text_weights: null    # CLIP checkpoint folder of the text tower; null = the map's frontend.weights
+text_templates: null  # prompt templates, each with one {}; null = the map's frontend.templates
 ui: none              # none | web: label in the browser; settings in `web` below
 out: null             # output folder; null = Hydra's output dir (outputs/label/<time>/)
 frames: null          # frames to segment; null = every keyframe of the map

@@ -96,9 +96,12 @@ def make_frames(
     return frames
 
 
-def system_config(device: str = "cpu", seed: int = 0) -> dict:
-    """A tiny run config for :class:`ffframework.slam.system.OnlineSystem`."""
-    return {
+def system_config(device: str = "cpu", seed: int = 0, frontend: dict | None = None) -> dict:
+    """A tiny run config for :class:`ffframework.slam.system.OnlineSystem`.
+
+    ``frontend`` replaces the default random projection (a config dict with ``_target_``).
+    """
+    cfg = {
         "device": device,
         "seed": seed,
         "features": True,
@@ -138,10 +141,18 @@ def system_config(device: str = "cpu", seed: int = 0) -> dict:
             "feature_rays_per_frame": 60,
         },
     }
+    if frontend is not None:
+        cfg["frontend"] = dict(frontend)
+    return cfg
 
 
 def fit_system(
-    frames: list[Frame], keyframe_every: int = 2, steps: int = 150, rays: int = 512, seed: int = 0
+    frames: list[Frame],
+    keyframe_every: int = 2,
+    steps: int = 150,
+    rays: int = 512,
+    seed: int = 0,
+    frontend: dict | None = None,
 ):
     """An :class:`OnlineSystem` whose map is fitted to ``frames`` at their true poses.
 
@@ -156,7 +167,7 @@ def fit_system(
     from ffframework.renderers.losses import feature_loss, geometric_loss
     from ffframework.slam.system import OnlineSystem
 
-    system = OnlineSystem(OmegaConf.create(system_config(seed=seed)))
+    system = OnlineSystem(OmegaConf.create(system_config(seed=seed, frontend=frontend)))
     st = system.state
     for f in frames:
         st.set_pose(f.index, f.pose_gt.float(), f.timestamp)

@@ -29,6 +29,7 @@ from ffframework.labels.offline import (
     segment_frames,
     write_segmentations,
 )
+from ffframework.labels.text import TextQuerySettings
 from ffframework.mapfile.format import save_map
 from ffframework.mapfile.saved import SavedMap, load_saved_map
 from ffframework.plugins.settings import settings_from
@@ -43,11 +44,15 @@ def label_task(cfg: Any) -> None:
     from omegaconf import OmegaConf
 
     ui = check_ui_choice(cfg.get("ui"))
+    text = cfg.get("text")
+    if text is not None and not OmegaConf.is_missing(cfg, "text") and ui != "web":
+        return _label_text(cfg, text)
     for key in ("map",) if ui == "web" else ("map", "clicks"):
         if OmegaConf.is_missing(cfg, key) or not cfg.get(key):
             raise SystemExit(
                 f"ffusion label: give {key}=PATH, "
                 "e.g. `ffusion label map=.../map.pt clicks=clicks.json` "
+                "or `ffusion label map=.../map.pt text=mug,chair` "
                 "or `ffusion label map=.../map.pt ui=web`"
             )
     seed = int(cfg.get("seed", 0))
@@ -117,3 +122,76 @@ def _label_web(
         settings_from(PointSettings, cfg.get("points")),
         modified=modified,
     ).serve()
+
+
+def _text_settings(cfg: Any) -> TextQuerySettings:
+    templates = cfg.get("text_templates")
+    return TextQuerySettings(
+        threshold=float(cfg.get("text_threshold", 0.2)),
+        weights=cfg.get("text_weights"),
+        templates=None if templates is None else [str(t) for t in templates],
+    )
+
+
+def _label_text(cfg: Any, text: Any) -> None:
+    """``text=PHRASES`` (with or without ``clicks=FILE``): segment the map's views by text."""
+    from omegaconf import OmegaConf
+
+    from ffframework.frontends.clip import parse_phrases
+    from ffframework.labels.text import TextQueries, segment_frames_with_text, text_encoder_for_map
+
+    if OmegaConf.is_missing(cfg, "map") or not cfg.get("map"):
+        raise SystemExit(
+            "ffusion label: give map=PATH, e.g. `ffusion label map=.../map.pt text=mug`"
+        )
+    phrases_in = OmegaConf.to_container(text) if OmegaConf.is_config(text) else text
+    try:
+        phrases = parse_phrases(phrases_in)
+        qs = _text_settings(cfg)
+    except ValueError as exc:
+        raise SystemExit(f"ffusion label: {exc}") from exc
+    seed = int(cfg.get("seed", 0))
+    m = load_saved_map(str(cfg.map), device=str(cfg.get("device", "cpu")))
+    try:
+        encoder = text_encoder_for_map(m.data, qs.weights, qs.templates)
+    except (ValueError, FileNotFoundError, ImportError) as exc:
+        raise SystemExit(f"ffusion label: {exc}") from exc
+    queries = TextQueries.encode(encoder, phrases, qs.threshold)
+    settings = settings_from(RelabelSettings, cfg.get("train"))
+    result: dict[str, Any] = {"class_names": list(m.class_names), "clicks": [], "losses": []}
+    clicks_file = cfg.get("clicks")
+    if clicks_file:
+        result = relabel(m, load_clicks(str(clicks_file)), settings, seed)
+    out = output_dir(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    frames = cfg.get("frames")
+    frames = [kf.frame_index for kf in m.keyframes] if frames is None else [int(f) for f in frames]
+    segs = segment_frames_with_text(m, frames, queries, int(cfg.get("render_downscale", 2)))
+    names = queries.class_names(m.class_names)
+    write_segmentations(out / "segmentations", segs, m, names)
+    summary: dict[str, Any] = {
+        "map": str(m.path),
+        "text": {
+            "phrases": phrases,
+            "threshold": qs.threshold,
+            "templates": list(encoder.templates),
+        },
+        "clicks_file": str(clicks_file) if clicks_file else None,
+        "class_names": names,
+        "clicks": result["clicks"],
+        "frames": {
+            str(f): {
+                **{name: int((s == i).sum()) for i, name in enumerate(names)},
+                "unlabelled": int((s < 0).sum()),
+            }
+            for f, s in segs.items()
+        },
+    }
+    if clicks_file and cfg.get("save_map", True):
+        summary["saved_map"] = str(save_map(out / "map.pt", m.updated_payload()))
+    (out / "label.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(
+        f"segmented {len(frames)} views by {len(phrases)} phrases"
+        + (f" and {len(result['clicks'])} clicks" if clicks_file else "")
+        + f"; wrote {out}"
+    )

@@ -136,7 +136,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(load_target(cmd.target)(args[1:]) or 0)
     from ffframework.cli.hydra_app import run_hydra_command
 
-    return run_hydra_command(cmd.name, cmd.config_name, cmd.target, args[1:])
+    rest = [quote_text_override(a) for a in args[1:]] if cmd.name == "label" else args[1:]
+    return run_hydra_command(cmd.name, cmd.config_name, cmd.target, rest)
+
+
+def quote_text_override(arg: str) -> str:
+    """``text=mug,office chair`` as one Hydra string (a bare comma list would be a sweep)."""
+    key, sep, value = arg.partition("=")
+    if key != "text" or not sep or not value or value[0] in "[\'\"" or value == "null":
+        return arg
+    return "text='" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -20,7 +20,8 @@ the last block,
 so every patch lands in the space of the text embeddings and ``cos(f_i, t)`` scores phrase
 ``t`` at patch ``i``. The position embeddings are interpolated bicubically to the patch
 grid (the library's ``interpolate_pos_encoding``). Features are ``projection_dim``-d
-(512 for ViT-B, 768 for ViT-L), stride ``patch_size``, unit length by default.
+(512 for ViT-B, 768 for ViT-L), stride ``patch_size``, each cell of norm ``sqrt(d)`` by
+default (unit RMS per channel).
 
 Text embeddings follow CLIP's zero-shot recipe (Radford et al. 2021, Sec. 3.1.4): each
 phrase is put into every prompt template, embedded (``get_text_features``), normalised,
@@ -30,6 +31,7 @@ averaged over the templates and normalised again.
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -210,7 +212,9 @@ class ClipFrontEnd(FrozenFrontEnd):
         weights: Hugging Face ``CLIPModel`` folder (required).
         scale: Resolution factor of the resize rule (input rounded to multiples of the patch).
         ignore_border: ``(rows, cols)`` output cells to skip (no padding: default none).
-        normalize: Unit-length features (cosine is all the text readout uses).
+        normalize: Every cell scaled to norm ``sqrt(d)`` (unit RMS per channel, the scale of
+            the other front-ends' features that the feature-loss weight was set for); the
+            text readout is a cosine, blind to it. False: the projection's own norms.
         templates: Prompt templates of :meth:`embed_text`.
 
     Raises:
@@ -272,8 +276,8 @@ class ClipFrontEnd(FrozenFrontEnd):
         """CLIP normalisation, then MaskCLIP features ``(B, d, H_r/p, W_r/p)``."""
         b, _, h, w = rgb.shape
         feats = self.dense_tokens(self.last_block_input((rgb - self.mean) / self.std))
-        if self.normalize:
-            feats = F.normalize(feats, dim=-1)
+        if self.normalize:  # norm sqrt(d): unit RMS per channel, the scale the feature loss
+            feats = F.normalize(feats, dim=-1) * math.sqrt(self.feature_dim)  # weight is set for
         return feats.transpose(1, 2).reshape(
             b, self.feature_dim, h // self.stride, w // self.stride
         )

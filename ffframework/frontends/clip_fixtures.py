@@ -114,8 +114,10 @@ def write_clip_checkpoint(
     Returns:
         ``path``.
     """
+    import transformers
     from transformers import CLIPModel
 
+    transformers.utils.logging.disable_progress_bar()
     path = Path(path)
     n = write_clip_tokenizer(path, merges)
     vocab = json.loads((path / "vocab.json").read_text())
@@ -124,6 +126,46 @@ def write_clip_checkpoint(
     model = CLIPModel(cfg).eval()
     model.save_pretrained(str(path))
     return path
+
+
+def set_text_embeddings(
+    path: str | os.PathLike[str],
+    phrases: list[str],
+    targets: torch.Tensor,
+    templates: tuple[str, ...] | list[str],
+) -> float:
+    """Rewrite a checkpoint's text projection so each phrase embeds to its target direction.
+
+    Every prompt ``template.format(phrase)`` is run through the text tower; the projection
+    ``W`` is the least-squares solution of ``pooled @ W^T = target`` over all prompts, exact
+    while the number of prompts is at most the text tower's width. The phrase embedding of
+    :class:`ffframework.frontends.clip.ClipTextEncoder` is then ``target / |target|``.
+
+    Args:
+        path: A checkpoint folder written by :func:`write_clip_checkpoint` (rewritten).
+        phrases: The phrases.
+        targets: ``(len(phrases), projection_dim)`` wanted directions.
+        templates: The prompt templates the queries will use.
+
+    Returns:
+        The largest residual of the solve (about 1e-6 when exact).
+    """
+    import torch.nn.functional as F  # noqa: N812
+    from transformers import CLIPModel, CLIPTokenizer
+
+    model = CLIPModel.from_pretrained(str(path), local_files_only=True).eval()
+    tok = CLIPTokenizer.from_pretrained(str(path), local_files_only=True)
+    prompts = [t.format(p) for p in phrases for t in templates]
+    ids = tok(prompts, padding=True, return_tensors="pt")
+    with torch.no_grad():
+        pooled = model.text_model(**ids).pooler_output.double()
+    want = F.normalize(targets.double(), dim=1).repeat_interleave(len(templates), dim=0)
+    sol = torch.linalg.lstsq(pooled, want).solution  # (width, d)
+    residual = float((pooled @ sol - want).abs().max())
+    with torch.no_grad():
+        model.text_projection.weight.copy_(sol.T.float())
+    model.save_pretrained(str(path))
+    return residual
 
 
 def smoke_factory(tmp_path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -149,7 +149,7 @@ class ClipConfig:
         weights: A Hugging Face ``CLIPModel`` folder (required; nothing is downloaded).
         scale: Input resolution factor (input then rounded to multiples of the patch size).
         ignore_border: ``[rows, cols]`` border cells skipped by supervision.
-        normalize: Unit-length features.
+        normalize: Every cell scaled to norm sqrt(d) (unit RMS per channel).
         templates: Prompt templates of text queries (each with one ``{}``).
     """
 

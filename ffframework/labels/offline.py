@@ -291,16 +291,22 @@ def segment_frames(m: SavedMap, frames: Sequence[int], downscale: int = 2) -> di
 
 
 def write_segmentations(
-    out_dir: str | Path, segs: dict[int, np.ndarray], m: SavedMap
+    out_dir: str | Path,
+    segs: dict[int, np.ndarray],
+    m: SavedMap,
+    class_names: Sequence[str] | None = None,
 ) -> list[Path]:
-    """Write label, colour and (for keyframes) overlay PNGs; returns the label PNG paths."""
+    """Write label, colour and (for keyframes) overlay PNGs; returns the label PNG paths.
+
+    ``class_names`` is the list the ids index (default: the map's; text queries add theirs).
+    """
     from PIL import Image
 
     from ffframework.viz.palette import blend_overlay, colourise_labels
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    c = len(m.class_names)
+    c = len(m.class_names if class_names is None else class_names)
     paths = []
     for f, seg in sorted(segs.items()):
         ids = np.where(seg < 0, 255 if c < 255 else 65535, seg)

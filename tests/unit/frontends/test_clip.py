@@ -55,12 +55,12 @@ def test_dense_features_match_the_library_forward(ckpt):
     assert ours.shape == (2, 16, 6, 9)
     model = _library_model(ckpt)
     pixels = (rgb - fe.mean) / fe.std
-    ref = F.normalize(_library_dense(model, pixels), dim=-1)
+    ref = F.normalize(_library_dense(model, pixels), dim=-1) * 4.0  # norm sqrt(16)
     ref = ref.transpose(1, 2).reshape(2, 16, 6, 9)
     torch.testing.assert_close(ours, ref, atol=1e-5, rtol=1e-4)
-    # unit length by default; normalize=false keeps the projection's own norm
+    # norm sqrt(d) by default; normalize=false keeps the projection's own norm
     raw = ClipFrontEnd(str(ckpt), normalize=False)(rgb)
-    torch.testing.assert_close(F.normalize(raw, dim=1), ours, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(F.normalize(raw, dim=1) * 4.0, ours, atol=1e-5, rtol=1e-4)
     assert not torch.allclose(raw.norm(dim=1), torch.ones(2, 6, 9), atol=1e-2)
 
 
