@@ -18,6 +18,7 @@ mode: lockstep
 progress: true        # a progress bar per scene and method (frames, tracking / mapping rates)
 save_map: false
 clicks: null          # click file / inline list; null: the dataset's clicks.json (synthetic scenes)
+queries: clicks       # clicks | text (the fused map queried by class names: frontend=clip) | both
 
 eval:
   name: custom
@@ -43,6 +44,7 @@ eval:
   overlays: 3         # overlay PNGs per scene
   poses: estimated    # estimated (the SLAM system tracks) | gt (oracle poses: labelling without tracking error)
   chunk: 4096         # rays per render call
+  text_threshold: -1.0  # queries=text: cosine below which a pixel gets no class (-1: argmax)
   out: null           # output folder (null: the Hydra run directory)
 
 hydra:

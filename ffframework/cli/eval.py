@@ -32,6 +32,12 @@ def eval_task(cfg: Any) -> dict[str, Any]:
     from ffframework.eval.report import fmt_pct
     from ffframework.io.job import output_dir, seed_everything
 
+    from ffframework.eval.text_queries import check_queries
+
+    try:
+        check_queries(cfg.get("queries"))
+    except ValueError as exc:
+        raise SystemExit(f"ffusion eval: {exc}") from exc
     seed_everything(int(cfg.seed))
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))

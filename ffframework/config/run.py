@@ -322,9 +322,12 @@ class EvalRunConfig(RunConfig):
 
     Attributes:
         eval: Scenes and protocol of the experiment (``conf/eval.yaml``, ``conf/experiment/``).
+        queries: How the fused map is queried: ``clicks`` (the label heads), ``text`` (each
+            class by its name, ``frontend=clip``; no click reaches the map) or ``both``.
     """
 
     eval: dict[str, Any] = MISSING
+    queries: str = "clicks"
 
 
 def label_web_node() -> dict[str, Any]:

@@ -18,6 +18,7 @@ from ffframework.eval.clicks import SceneClicks
 from ffframework.eval.frames import EvalFrames
 from ffframework.eval.options import as_list, option, plain
 from ffframework.eval.runner import MethodRun, frontend_name, run_fused, run_knn_2d_variants
+from ffframework.eval.text_queries import check_queries
 from ffframework.plugins import registry
 
 __all__ = [
@@ -134,6 +135,8 @@ def run_methods(
     ev = option(cfg, "eval", {})
     methods = requested_methods(ev)
     heads = requested_heads(ev)
+    queries = check_queries(option(cfg, "queries", "clicks"))
+    fused_heads = [] if queries == "text" else heads
     chunk = int(option(ev, "chunk", 4096))
     n_frames = len(dataset)
     runs: dict[str, MethodRun] = {}
@@ -146,12 +149,14 @@ def run_methods(
                 dataset,
                 clicks.clicks,
                 frames,
-                heads,
+                fused_heads,
                 frontend=fe,
                 schedule_at=clicks.schedule_at,
                 snapshot_before=clicks.snapshot_before,
                 chunk=chunk,
                 description=f"eval {scene}: fused {fe}",
+                queries=queries,
+                text_threshold=float(option(ev, "text_threshold", -1.0)),
             )
             for h, r in fused.items():
                 runs[method_name("fused", fe, h)] = r

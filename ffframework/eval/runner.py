@@ -288,6 +288,8 @@ def run_fused(
     snapshot_before: Mapping[str, int] | None = None,
     chunk: int = 4096,
     description: str = "ffusion eval",
+    queries: str = "clicks",
+    text_threshold: float = -1.0,
 ) -> tuple[dict[str, MethodRun], Any]:
     """Run the online system on ``dataset`` in lockstep with ``clicks``; read out every head.
 
@@ -306,6 +308,10 @@ def run_fused(
             the end, at the same final poses as the final map.
         chunk: Rays per render call.
         description: What the progress bar (shown when ``cfg.progress``) says is running.
+        queries: ``clicks`` (the heads), ``text`` (no clicks given; the map read out by the
+            class names, :mod:`ffframework.eval.text_queries`) or ``both``; the text
+            readout's row is ``"text"``.
+        text_threshold: Cosine below which the text readout leaves a pixel unlabelled.
 
     Returns:
         ``({head name: MethodRun}, the system)`` (the caller may reuse its front-end).
@@ -318,7 +324,8 @@ def run_fused(
     torch.manual_seed(int(sys_cfg.get("seed", 0)))
     t0 = time.perf_counter()
     system = OnlineSystem(sys_cfg)
-    entries = [((schedule_at or {}).get(c, c.frame), c) for c in clicks]
+    given = clicks if queries != "text" else []  # text queries: the map sees no click
+    entries = [((schedule_at or {}).get(c, c.frame), c) for c in given]
     schedule = ClickSchedule(entries)
     k = int(system.renderer.feature_dim)
     head_objs = {n: build_head(n, k) for n in heads}
@@ -345,7 +352,15 @@ def run_fused(
             bar.update(i + 1, system)
     run_s = time.perf_counter() - t0
     t1 = time.perf_counter()
-    preds = readout_heads(system, head_objs, frames, dataset.intrinsics, chunk, readout)
+    preds = (
+        readout_heads(system, head_objs, frames, dataset.intrinsics, chunk, readout)
+        if head_objs
+        else {}
+    )
+    if queries != "clicks":
+        from ffframework.eval.text_queries import text_readout
+
+        preds["text"] = text_readout(system, frames, dataset.intrinsics, text_threshold, chunk)
     snap_preds = {
         label: _readout(system, sn, frames, dataset.intrinsics, chunk, readout)
         for label, sn in snapshots.items()
@@ -366,12 +381,12 @@ def run_fused(
         "readout_s": round(read_s, 2),
     }
     out = {}
-    for name in heads:
+    for name in preds:
         out[name] = MethodRun(
             preds[name],
-            run_s + read_s / max(len(heads), 1),
+            run_s + read_s / max(len(preds), 1),
             dict(info),
-            {label: snap[name] for label, snap in snap_preds.items()},
+            {label: snap[name] for label, snap in snap_preds.items() if name in snap},
         )
     return out, system
 
