@@ -30,9 +30,8 @@ def eval_task(cfg: Any) -> dict[str, Any]:
 
     from ffframework.eval.protocols import run_experiment
     from ffframework.eval.report import fmt_pct
-    from ffframework.io.job import output_dir, seed_everything
-
     from ffframework.eval.text_queries import check_queries
+    from ffframework.io.job import output_dir, seed_everything
 
     try:
         check_queries(cfg.get("queries"))

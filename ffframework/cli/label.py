@@ -45,7 +45,7 @@ def label_task(cfg: Any) -> None:
 
     ui = check_ui_choice(cfg.get("ui"))
     text = cfg.get("text")
-    if text is not None and not OmegaConf.is_missing(cfg, "text") and ui != "web":
+    if text is not None and ui != "web":
         return _label_text(cfg, text)
     for key in ("map",) if ui == "web" else ("map", "clicks"):
         if OmegaConf.is_missing(cfg, key) or not cfg.get(key):
@@ -113,7 +113,7 @@ def _label_web(
     elif settings.replace:
         reset_classes(m, seed)
         modified = True
-    LabelUI(
+    label_ui = LabelUI(
         cfg,
         m,
         out,
@@ -121,7 +121,22 @@ def _label_web(
         settings_from(MeshSettings, cfg.get("mesh")),
         settings_from(PointSettings, cfg.get("points")),
         modified=modified,
-    ).serve()
+        text=_text_settings(cfg),
+    )
+    text = cfg.get("text")
+    if text is not None:  # the page opens with this text query
+        from omegaconf import OmegaConf
+
+        from ffframework.frontends.clip import parse_phrases
+
+        phrases = OmegaConf.to_container(text) if OmegaConf.is_config(text) else text
+        try:
+            label_ui.session.set_text_query(", ".join(parse_phrases(phrases)))
+        except ValueError as exc:  # a SessionError too: the map cannot answer text
+            label_ui.session.close()
+            label_ui.ui.stop()
+            raise SystemExit(f"ffusion label: {exc}") from exc
+    label_ui.serve()
 
 
 def _text_settings(cfg: Any) -> TextQuerySettings:

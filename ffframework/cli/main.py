@@ -143,7 +143,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def quote_text_override(arg: str) -> str:
     """``text=mug,office chair`` as one Hydra string (a bare comma list would be a sweep)."""
     key, sep, value = arg.partition("=")
-    if key != "text" or not sep or not value or value[0] in "[\'\"" or value == "null":
+    if key != "text" or not sep or not value or value[0] in "['\"" or value == "null":
         return arg
     return "text='" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
 

@@ -254,6 +254,8 @@ class LabelUI:
         mesh: Mesh settings of the export.
         points: Point settings of the export.
         modified: The map already differs from its file (clicks from a file).
+        text: Text-query settings of the page's text box
+            (:class:`ffframework.labels.text.TextQuerySettings`); None: defaults.
     """
 
     def __init__(
@@ -265,11 +267,13 @@ class LabelUI:
         mesh: Any = None,
         points: Any = None,
         modified: bool = False,
+        text: Any = None,
     ) -> None:
         from ffframework.ui.map_session import MapSession
 
         web = cfg.get("web") if hasattr(cfg, "get") else None
         out = Path(out_dir)
+        text_settings = text
         self.session = MapSession(
             saved_map,
             settings,
@@ -281,6 +285,7 @@ class LabelUI:
             points=points,
             chunk=int(_get(cfg, "chunk", 65536)),
             modified=modified,
+            text=text_settings,
         )
         self.keep_open_s = float(_get(web, "keep_open_s", -1))
         try:

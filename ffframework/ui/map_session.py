@@ -89,6 +89,8 @@ class MapSession(LiveSession):
         max_pending: Clicks that may wait for training at once; more are refused (429).
         max_history: Trained states kept for *Undo* (each a copy of the network); older
             clicks can no longer be undone.
+        text: Text-query settings (:class:`ffframework.labels.text.TextQuerySettings`:
+            threshold, CLIP folder, templates) of :meth:`set_text_query`; None: defaults.
 
     Raises:
         ValueError: The map has no keyframes.
@@ -109,6 +111,7 @@ class MapSession(LiveSession):
         modified: bool = False,
         max_pending: int = 16,
         max_history: int = 16,
+        text: Any = None,
     ) -> None:
         if not saved_map.keyframes:
             raise ValueError(f"{saved_map.path}: the map has no keyframes to label")
@@ -147,7 +150,10 @@ class MapSession(LiveSession):
         self._saved: _Published | None = None if modified else self._history[0]
         self._version = 0
         self._messages: list[str] = []
-        self._overlays: dict[int, tuple[_Published, np.ndarray]] = {}
+        self._overlays: dict[int, tuple[_Published, Any, np.ndarray]] = {}
+        self._text_settings = text
+        self._text_encoder: Any = None
+        self._text: Any = None  # TextQueries of the text box, or None
         self._closed = False
         self._worker = threading.Thread(target=self._work, name="ffusion-relabel", daemon=True)
         self._worker.start()
@@ -268,16 +274,20 @@ class MapSession(LiveSession):
     def _overlay(self, kf: MapKeyframe) -> tuple[_Published, np.ndarray | None]:
         """``(published state, (h, w) class ids or None while there is no class)``."""
         with self._cond:
-            pub = self._history[-1]
-        if not pub.class_names:
+            pub, text = self._history[-1], self._text
+        if not pub.class_names and text is None:
             return pub, None
         key = int(kf.frame_index)
         with self._render_lock:
             cached = self._overlays.get(key)
-            if cached is not None and cached[0] is pub:
-                return pub, cached[1]
+            if cached is not None and cached[0] is pub and cached[1] is text:
+                return pub, cached[2]
             if self._closed:
-                return pub, None if cached is None else cached[1]
+                return pub, None if cached is None else cached[2]
+            if text is not None:
+                labels = self._text_overlay(kf, pub, text)
+                self._overlays[key] = (pub, text, labels)
+                return pub, labels
             from ffframework.plugins import registry
 
             head = registry.build_by_name(
@@ -297,8 +307,70 @@ class MapSession(LiveSession):
                 kf.depth,
                 self.overlay_width,
             )
-            self._overlays[key] = (pub, labels)
+            self._overlays[key] = (pub, None, labels)
         return pub, labels
+
+    def _text_overlay(self, kf: MapKeyframe, pub: _Published, text: Any) -> np.ndarray:
+        """Class ids of the text box's phrases (and the clicks elsewhere) at overlay size."""
+        from ffframework.viz.render import render_view
+
+        w = max(8, min(self.overlay_width, kf.intrinsics.width))
+        h = max(6, round(kf.intrinsics.height * w / kf.intrinsics.width))
+        r = render_view(
+            pub.scene,
+            self.map.renderer,
+            kf.intrinsics.scaled(w, h),
+            kf.pose,
+            self.map.near,
+            self.map.far,
+        )
+        feature = r.get("feature")
+        if feature is None:
+            raise SessionError("the map renders no decoded features: text cannot query it")
+        sem = r.get("semantics")
+        c = len(pub.class_names)
+        clicks = None
+        if c and pub.clicks and sem is not None and sem.shape[-1] > 0:
+            clicks = sem[..., :c].argmax(dim=-1).numpy().astype(np.int64)
+        return text.label_view(feature, list(pub.class_names), clicks)
+
+    def set_text_query(self, text: str, threshold: float | None = None) -> dict[str, Any]:
+        """Query the map by comma-separated phrases (empty text clears the query).
+
+        The phrases become classes after the clicked ones; the overlay shows, per pixel,
+        the best phrase whose cosine reaches the threshold and the clicks' class elsewhere
+        (:mod:`ffframework.labels.text`). Text classes are shown, not trained into the map:
+        *Save map* and *Export mesh* keep the clicked classes only.
+
+        Raises:
+            SessionError: Bad phrases or threshold (400), a map not fused with
+                ``frontend=clip`` or a checkpoint that cannot be read (400).
+        """
+        from ffframework.frontends.clip import parse_phrases
+        from ffframework.labels.text import TextQueries, TextQuerySettings, text_encoder_for_map
+
+        settings = self._text_settings or TextQuerySettings()
+        if not str(text).strip():
+            with self._cond:
+                self._text = None
+                self._version += 1
+            return {"phrases": [], "threshold": None}
+        try:
+            phrases = parse_phrases(str(text))
+            thr = float(settings.threshold if threshold is None else threshold)
+            TextQuerySettings(threshold=thr)
+            with self._render_lock:
+                if self._text_encoder is None:
+                    self._text_encoder = text_encoder_for_map(
+                        self.map.data, settings.weights, settings.templates
+                    )
+                queries = TextQueries.encode(self._text_encoder, phrases, thr)
+        except (ValueError, FileNotFoundError, ImportError) as exc:
+            raise SessionError(str(exc)) from exc
+        with self._cond:
+            self._text = queries
+            self._version += 1
+        return {"phrases": list(queries.phrases), "threshold": queries.threshold}
 
     # ------------------------------------------------------------------ LiveSession
 
@@ -309,6 +381,8 @@ class MapSession(LiveSession):
         with self._cond:
             pub = self._history[-1]
             names = self._pending_names(pub.class_names)
+            if self._text is not None:
+                names += [p for p in self._text.phrases if p not in names]
             clicks = [dict(c) for c in pub.clicks]
             clicks += [{"frame": c.frame, "u": c.u, "v": c.v, "class": c.cls} for c in self._queue]
             return SessionState(
@@ -325,6 +399,7 @@ class MapSession(LiveSession):
                 messages=list(self._messages[-3:]),
                 training=bool(self._queue),
                 source="map",
+                text=[] if self._text is None else list(self._text.phrases),
             )
 
     def image_size(self, keyframe: int) -> tuple[int, int]:
@@ -348,7 +423,9 @@ class MapSession(LiveSession):
         pub, labels = self._overlay(self._keyframe(keyframe))
         if labels is None:
             return {}
-        names = pub.class_names
+        with self._cond:
+            text = self._text
+        names = pub.class_names if text is None else text.class_names(pub.class_names)
         ids, counts = np.unique(labels[labels >= 0], return_counts=True)
         return {names[i]: int(c) for i, c in zip(ids, counts, strict=True) if i < len(names)}
 

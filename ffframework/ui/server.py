@@ -12,6 +12,8 @@ Routes (all behind the access token):
 * ``GET /api/segmentation`` – pixels per class of the current segmentation (``?keyframe=ID``).
 * ``POST /api/clicks`` – ``{"keyframe": ID, "u": U, "v": V, "class": NAME}``.
 * ``DELETE /api/clicks/last`` – undo the newest click.
+* ``POST /api/text`` – ``{"text": "mug, chair", "threshold": T}``: query by phrases
+  (optional threshold; empty text clears the query).
 * ``POST /api/save`` / ``POST /api/export`` – save the map / export the labelled mesh.
 
 Every request passes :class:`RequestGuard` first, in this order:
@@ -95,6 +97,15 @@ class ClickRequest(BaseModel):
     u: float = Field(allow_inf_nan=False)
     v: float = Field(allow_inf_nan=False)
     cls: str = Field(alias="class", max_length=256)
+
+
+class TextRequest(BaseModel):
+    """Body of ``POST /api/text``."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    text: str = Field(max_length=1024)
+    threshold: float | None = Field(default=None, allow_inf_nan=False)
 
 
 def is_loopback(host: str) -> bool:
@@ -505,6 +516,10 @@ def create_app(
     def add_click(req: ClickRequest) -> dict[str, Any]:
         name = validate_click(session, req.keyframe, req.u, req.v, req.cls)
         return session.add_click(req.keyframe, req.u, req.v, name)
+
+    @app.post("/api/text")
+    def text_query(req: TextRequest) -> dict[str, Any]:
+        return session.set_text_query(req.text, req.threshold)
 
     @app.delete("/api/clicks/last")
     def undo() -> dict[str, Any]:

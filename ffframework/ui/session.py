@@ -46,6 +46,7 @@ class SessionState:
         training: True while clicks are still being trained into a saved map's
             semantic head (their classes are listed, the overlay follows when done).
         source: ``"run"`` for a live run, ``"map"`` for a saved map.
+        text: The phrases of the current text query (their classes follow the clicked ones).
     """
 
     frame: int = -1
@@ -61,6 +62,7 @@ class SessionState:
     messages: list[str] = field(default_factory=list)
     training: bool = False
     source: str = "run"
+    text: list[str] = field(default_factory=list)
 
 
 class LiveSession(abc.ABC):
@@ -117,6 +119,21 @@ class LiveSession(abc.ABC):
         Raises:
             SessionError: Unknown keyframe (404), or no frame yet (404).
         """
+
+    def set_text_query(self, text: str, threshold: float | None = None) -> dict[str, Any]:
+        """Query the map by comma-separated phrases (a map fused with ``frontend=clip``).
+
+        Returns:
+            ``{"phrases": [...], "threshold": t}``.
+
+        Raises:
+            SessionError: This session cannot answer text queries (the default), or bad text.
+        """
+        raise SessionError(
+            "text queries work on a saved map fused with frontend=clip: "
+            "ffusion label map=MAP ui=web",
+            status=400,
+        )
 
     @abc.abstractmethod
     def save_map(self) -> str:

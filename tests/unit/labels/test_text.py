@@ -237,3 +237,66 @@ def test_scores_and_labels():
     assert combine_with_clicks(text, clicks).tolist() == [[0, 2], [3, 1]]
     assert combine_with_clicks(text, None) is text
     assert F.normalize(emb, dim=1).shape == (2, 2)
+
+
+def test_web_ui_text_box(clip_map, tmp_path):
+    """The page's text box: POST /api/text sets the query; classes, overlay and counts follow."""
+    pytest.importorskip("fastapi")
+    import httpx
+
+    from ffframework.labels.text import TextQuerySettings
+    from ffframework.ui.map_session import MapSession
+    from ffframework.ui.server import WebUI
+
+    path, _ = clip_map
+    session = MapSession(
+        load_saved_map(path),
+        RelabelSettings(steps=50),
+        map_path=tmp_path / "map.pt",
+        export_dir=tmp_path,
+        overlay_width=40,
+        text=TextQuerySettings(threshold=0.5),
+    )
+    token = "t" * 24
+    server = WebUI(session, host="127.0.0.1", port=0, token=token)
+    server.start()
+    try:
+        with httpx.Client(
+            base_url=server.base_url, headers={"Authorization": f"Bearer {token}"}, timeout=120
+        ) as client:
+            assert client.get("/api/segmentation", params={"keyframe": 2}).json()["counts"] == {}
+            r = client.post("/api/text", json={"text": "red_box, blue_box"})
+            assert r.status_code == 200, r.text
+            assert r.json() == {"phrases": ["red_box", "blue_box"], "threshold": 0.5}
+            state = client.get("/api/state").json()
+            assert state["text"] == ["red_box", "blue_box"]
+            assert state["classes"] == ["red_box", "blue_box"]
+            counts = client.get("/api/segmentation", params={"keyframe": 2}).json()["counts"]
+            assert set(counts) == {"red_box", "blue_box"}
+            overlay = client.get("/api/image/overlay.png", params={"keyframe": 2})
+            rgb = client.get("/api/image/rgb.png", params={"keyframe": 2})
+            assert overlay.status_code == 200 and overlay.content != rgb.content
+            r = client.post("/api/text", json={"text": "mug,,chair"})
+            assert r.status_code == 400 and "non-empty phrases" in r.json()["detail"]
+            r = client.post("/api/text", json={"text": "mug", "threshold": 3})
+            assert r.status_code == 400 and "cosine in [-1, 1]" in r.json()["detail"]
+            assert client.get("/api/state").json()["text"] == ["red_box", "blue_box"]  # unchanged
+            assert client.post("/api/text", json={"text": ""}).json()["phrases"] == []
+            assert client.get("/api/state").json()["classes"] == []
+    finally:
+        server.stop()
+        session.close()
+
+
+def test_web_ui_text_needs_a_clip_map(fitted, tmp_path):
+    pytest.importorskip("fastapi")
+    from ffframework.ui.map_session import MapSession
+    from ffframework.ui.session import SessionError
+
+    _, path = fitted
+    session = MapSession(load_saved_map(path), map_path=tmp_path / "m.pt", export_dir=tmp_path)
+    try:
+        with pytest.raises(SessionError, match="need a map fused with frontend=clip"):
+            session.set_text_query("mug")
+    finally:
+        session.close()
