@@ -1,8 +1,9 @@
 """``ffusion bench frontend``: milliseconds per 640x480 frame of every built-in front-end.
 
 Each front-end is built with its default config (``dino_vits16`` with seeded random
-weights of the real ViT-S/16 shape, since its checkpoint is user-supplied: speed does
-not depend on the weight values), run ``--warmup`` times, then timed ``--repeats``
+weights of the real ViT-S/16 shape and ``clip`` from a random checkpoint with CLIP
+ViT-B/16's vision tower, since their checkpoints are user-supplied: speed does not depend
+on the weight values), run ``--warmup`` times, then timed ``--repeats``
 times on one frame already on the device (synchronising CUDA); the median, 90th
 percentile and minimum are reported.
 Results go to ``--out`` (JSON) and to the ``frontend`` section of ``docs/benchmarks.md``.
@@ -11,8 +12,10 @@ Results go to ``--out`` (JSON) and to the ``frontend`` section of ``docs/benchma
 from __future__ import annotations
 
 import argparse
+import importlib
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,10 +27,15 @@ DEFAULT_OPTIONS = (
     "efficientnet_lite2",
     "dinov2_s14",
     "dino_vits16",
+    "clip",
     "random_projection",
 )
 # Options that need a user file get a weight-free build of the same architecture.
 _TIMING_OVERRIDES: dict[str, dict[str, Any]] = {"dino_vits16": {"pretrained": False}}
+# ... or a random checkpoint of the real shape, written once into a temporary folder.
+_TIMING_FACTORIES: dict[str, str] = {
+    "clip": "ffframework.frontends.clip_fixtures:vit_b16_timing_factory",
+}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -69,18 +77,26 @@ def time_frontend(
     from ffframework.plugins.registry import build_by_name
 
     overrides = dict(_TIMING_OVERRIDES.get(name, {}))
-    fe = build_by_name("frontend", name, overrides).to(device)
+    with tempfile.TemporaryDirectory(prefix="ffusion-bench-") as tmp:
+        if name in _TIMING_FACTORIES:
+            module, func = _TIMING_FACTORIES[name].split(":")
+            overrides.update(getattr(importlib.import_module(module), func)(tmp))
+            random_weights = True
+        else:
+            random_weights = overrides.get("pretrained") is False
+        fe = build_by_name("frontend", name, overrides).to(device)
     gen = torch.Generator().manual_seed(seed)
     rgb = torch.rand(1, 3, *hw, generator=gen).to(device)
     for _ in range(max(0, warmup)):
         out = fe(rgb)
     _sync(device)
-    times = []
+    times, cpu = [], []
     for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         out = fe(rgb)
         _sync(device)
         times.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.thread_time() - c0) * 1e3)
     times.sort()
     in_hw = fe.input_size(hw) if hasattr(fe, "input_size") else hw
     return {
@@ -92,8 +108,11 @@ def time_frontend(
         "ms_median": statistics.median(times),
         "ms_p90": times[min(len(times) - 1, int(round(0.9 * (len(times) - 1))))],
         "ms_min": times[0],
+        # CPU time of this thread: with one torch thread on a shared machine, the time the
+        # frame takes on an idle core (wall times then also count other processes' turns)
+        "cpu_ms_median": statistics.median(cpu),
         "repeats": len(times),
-        "note": "random weights (timing only)" if overrides.get("pretrained") is False else "",
+        "note": "random weights (timing only)" if random_weights else "",
     }
 
 

@@ -69,8 +69,14 @@ def tiny_clip_config(
     image_size: int = 32,
     projection_dim: int = 16,
     text_hidden: int = 32,
+    text_layers: int | None = None,
+    intermediate: int | None = None,
 ) -> Any:
-    """A small ``CLIPConfig`` (vision and text towers of ``layers`` blocks)."""
+    """A small ``CLIPConfig`` (vision and text towers of ``layers`` blocks).
+
+    ``text_layers`` (default ``layers``) and ``intermediate`` (default ``2 * hidden``, the
+    vision MLP width) allow a real-sized vision tower beside a small text tower.
+    """
     from transformers import CLIPConfig
 
     return CLIPConfig(
@@ -78,7 +84,7 @@ def tiny_clip_config(
             "vocab_size": vocab_size,
             "hidden_size": text_hidden,
             "intermediate_size": 2 * text_hidden,
-            "num_hidden_layers": layers,
+            "num_hidden_layers": layers if text_layers is None else text_layers,
             "num_attention_heads": heads,
             "max_position_embeddings": 64,
             "eos_token_id": eos_token_id,
@@ -87,7 +93,7 @@ def tiny_clip_config(
         },
         vision_config={
             "hidden_size": hidden,
-            "intermediate_size": 2 * hidden,
+            "intermediate_size": 2 * hidden if intermediate is None else intermediate,
             "num_hidden_layers": layers,
             "num_attention_heads": heads,
             "image_size": image_size,
@@ -166,6 +172,32 @@ def set_text_embeddings(
         model.text_projection.weight.copy_(sol.T.float())
     model.save_pretrained(str(path))
     return residual
+
+
+def vit_b16_timing_factory(tmp_path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A random checkpoint with CLIP ViT-B/16's vision tower, for timing (``ffusion bench``).
+
+    Vision: 768 wide, 12 blocks of 12 heads, MLP 3072, patch 16, 224 px position grid,
+    512-d projection (as ``openai/clip-vit-base-patch16``); the text tower is shrunk to
+    one 96-wide block (it is not part of a frame's cost). Speed does not depend on the
+    weight values.
+    """
+    path = Path(tmp_path) / "clip_vit_b16_random"
+    if not (path / "config.json").is_file():
+        write_clip_checkpoint(
+            path,
+            seed=0,
+            hidden=768,
+            layers=12,
+            heads=12,
+            patch_size=16,
+            image_size=224,
+            projection_dim=512,
+            text_hidden=96,
+            text_layers=1,
+            intermediate=3072,
+        )
+    return {"weights": str(path)}
 
 
 def smoke_factory(tmp_path: str | os.PathLike[str]) -> dict[str, Any]:
