@@ -253,6 +253,11 @@ class ClipFrontEnd(FrozenFrontEnd):
         mean, std = _normalisation(path)
         self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
+        # a buffer, so the feature cache's fingerprint (which hashes every tensor) tells
+        # normalised from raw features apart
+        self.register_buffer(
+            "normalize_flag", torch.tensor(float(self.normalize)), persistent=False
+        )
         self.freeze()
 
     def last_block_input(self, pixels: Tensor) -> Tensor:

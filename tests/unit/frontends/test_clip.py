@@ -184,3 +184,11 @@ def test_phrases_and_templates_are_checked(ckpt):
         ClipFrontEnd(str(ckpt), templates=["no slot"])
     enc = ClipTextEncoder.from_folder(str(ckpt), templates=["{}"])
     assert enc.embed(["a"]).shape == (1, 16)
+
+
+def test_the_feature_cache_tells_normalised_from_raw_features(ckpt):
+    from ffframework.frontends.cache import frontend_fingerprint
+
+    a = frontend_fingerprint(ClipFrontEnd(str(ckpt)))
+    assert a == frontend_fingerprint(ClipFrontEnd(str(ckpt)))
+    assert a != frontend_fingerprint(ClipFrontEnd(str(ckpt), normalize=False))
