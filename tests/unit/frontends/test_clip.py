@@ -192,3 +192,25 @@ def test_the_feature_cache_tells_normalised_from_raw_features(ckpt):
     a = frontend_fingerprint(ClipFrontEnd(str(ckpt)))
     assert a == frontend_fingerprint(ClipFrontEnd(str(ckpt)))
     assert a != frontend_fingerprint(ClipFrontEnd(str(ckpt), normalize=False))
+
+
+def test_nothing_is_downloaded(ckpt, monkeypatch):
+    """Model and tokenizer load with every network connection refused."""
+    import socket
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("frontend=clip tried to open a network connection")
+
+    monkeypatch.setattr(socket.socket, "connect", refuse)
+    monkeypatch.setattr(socket, "create_connection", refuse)
+    fe = ClipFrontEnd(str(ckpt))
+    assert fe.embed_text(["mug"]).shape == (1, 16)
+
+
+def test_the_command_line_names_the_missing_option(tmp_path, capsys):
+    from ffframework.cli.main import main
+
+    assert main(["run", "frontend=clip", f"hydra.run.dir={tmp_path / 'h'}"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "frontend.weights is not set" in err[0]
+    assert not (tmp_path / "h").exists()  # stopped before anything was written

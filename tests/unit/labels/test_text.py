@@ -36,12 +36,12 @@ from ffframework.mapfile.saved import load_saved_map  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-# measured over seeds 0-2 at 1 and 2 threads (scripts/score_spread.py): see each
-MIN_MIOU = 0.5
+# Spread over seeds 0-2 at 1 and 2 threads (scripts/score_spread.py, 6 runs, 2026-12-22):
+MIN_MIOU = 0.6  # text_query miou: 0.728 / 0.731 / 0.734 (min / median / max)
 TIGHT = 0.8  # a threshold that only the red box's own pixels reach
-MIN_RED_RECALL = 0.3
-MAX_OTHER = 0.2
-MIN_CLICK_RECALL = 0.3
+MIN_RED_RECALL = 0.5  # text_threshold and text_mix red_recall: 0.687 / 0.771 / 0.783
+MAX_OTHER = 0.1  # text_threshold other_labelled: 0.015 / 0.017 / 0.018
+MIN_CLICK_RECALL = 0.55  # text_mix blue_recall 1 / 1 / 1, floor_recall 0.774 / 0.785 / 0.820
 
 
 def _cell_labels(labels: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
