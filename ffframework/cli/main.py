@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -145,7 +146,10 @@ def quote_text_override(arg: str) -> str:
     key, sep, value = arg.partition("=")
     if key != "text" or not sep or not value or value[0] in "['\"" or value == "null":
         return arg
-    return "text='" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    # Hydra's quoted strings: backslashes escape only quotes (and the backslashes before one)
+    value = re.sub(r"(\\*)'", lambda m: m.group(1) * 2 + "\\'", value)
+    value = re.sub(r"(\\+)$", lambda m: m.group(1) * 2, value)
+    return "text='" + value + "'"
 
 
 if __name__ == "__main__":  # pragma: no cover

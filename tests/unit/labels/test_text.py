@@ -300,3 +300,24 @@ def test_web_ui_text_needs_a_clip_map(fitted, tmp_path):
             session.set_text_query("mug")
     finally:
         session.close()
+
+
+@pytest.mark.parametrize(
+    ("arg", "phrases"),
+    [
+        ("text=mug,chair", "mug,chair"),
+        ("text=office chair,mug", "office chair,mug"),
+        ("text=it's,a \\ b", "it's,a \\ b"),
+        ("text=mug", "mug"),
+        ("text=a\\", "a\\"),
+    ],
+)
+def test_a_bare_comma_list_is_one_text_value(arg, phrases):
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from ffframework.cli.main import quote_text_override
+
+    parsed = OverridesParser.create().parse_override(quote_text_override(arg))
+    assert parsed.value() == phrases
+    assert quote_text_override("text=[mug,chair]") == "text=[mug,chair]"
+    assert quote_text_override("clicks=a,b") == "clicks=a,b"
