@@ -582,3 +582,10 @@ def test_live_run_refuses_a_class_over_the_limit_with_409():
             assert len(system.state.clicks) == 4
     finally:
         ui.stop()
+
+
+def test_text_queries_need_a_saved_clip_map(client):
+    r = client.post("/api/text", json={"text": "mug"})
+    assert r.status_code == 400 and "saved map fused with frontend=clip" in r.json()["detail"]
+    assert client.post("/api/text", json={"text": "mug", "extra": 1}).status_code == 422
+    assert client.post("/api/text", json={"text": 3}).status_code == 422
