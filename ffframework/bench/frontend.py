@@ -167,7 +167,7 @@ def docs_body(result: dict[str, Any], out: str | Path) -> str:
         or f"{m['processor']}, {m['cpu_count']} cores, {m['torch_threads']} torch threads"
     )
     cols = ["option", "feature_dim", "stride", "input", "output", "ms_median", "ms_p90", "ms_min"]
-    cols.append("note")
+    cols += ["cpu_ms_median", "note"]
     return "\n".join(
         [
             "## Feature front-ends",
@@ -175,7 +175,9 @@ def docs_body(result: dict[str, Any], out: str | Path) -> str:
             f"Milliseconds per {result['frame']} frame (batch 1, after warm-up; median, 90th "
             "percentile and minimum; the frame is already on the device), including the "
             "module's own resizing and normalisation. The paper runs the front-end at the "
-            "mapping rate (2 Hz), i.e. a budget of 500 ms per keyframe.",
+            "mapping rate (2 Hz), i.e. a budget of 500 ms per keyframe. `cpu_ms_median` is "
+            "the CPU time of the timing thread per frame (with one torch thread: the time on "
+            "an idle core, whatever else the machine runs).",
             "",
             f"Measured on `{m['device']}` ({where}), torch {m['torch']}, {m['date']}."
             + _load_note(m),
@@ -189,7 +191,7 @@ def docs_body(result: dict[str, Any], out: str | Path) -> str:
 def _readable(record: dict[str, Any]) -> dict[str, Any]:
     """Times of 100 ms and more as whole milliseconds (the table shows floats to 3 digits)."""
     out = dict(record)
-    for key in ("ms_median", "ms_p90", "ms_min"):
+    for key in ("ms_median", "ms_p90", "ms_min", "cpu_ms_median"):
         if isinstance(out.get(key), float) and out[key] >= 100:
             out[key] = int(round(out[key]))
     return out
