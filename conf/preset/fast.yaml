@@ -18,5 +18,3 @@ mapper:
   feature_rays_per_frame: 50
   window: 3
   bootstrap_iterations: 200
-renderer:
-  decoder_hidden: 0   # the linear G its rates were measured with (docs/benchmarks.md)

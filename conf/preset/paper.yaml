@@ -21,11 +21,6 @@ renderer:
   n_coarse: 32
   n_fine: 12
   sampling: hierarchical
-  decoder_hidden: 0      # G = one linear layer (Eq. 2)
-  decoder_skip: false
-mapper:
-  feature_loss: l2
-  feature_targets: cells
 features_every: 1
 segmentation:
   readout: full

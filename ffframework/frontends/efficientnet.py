@@ -140,23 +140,6 @@ def fuse_for_inference(model: nn.Module) -> nn.Module:
     return model
 
 
-def _last_stride16_block(model: nn.Module) -> tuple[int, int]:
-    """``(index, channels)`` of the last block of ``model._blocks`` whose output has stride 16.
-
-    Found by a dry run on a 64x64 input (the block layout differs between variants).
-    """
-    found: tuple[int, int] | None = None
-    with torch.no_grad():
-        x = model._swish(model._bn0(model._conv_stem(torch.zeros(1, 3, 64, 64))))
-        for idx, block in enumerate(model._blocks):
-            x = block(x)
-            if x.shape[-1] == 64 // 16:
-                found = (idx, int(x.shape[1]))
-    if found is None:
-        raise ValueError("efficientnet: the model has no stride-16 block")
-    return found
-
-
 class EfficientNetLiteFrontEnd(FrozenFrontEnd):
     """Final-conv features of an ImageNet EfficientNet-Lite (1280-d, stride 32).
 
@@ -173,11 +156,6 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
         seed: Seed of the random initialisation when ``pretrained=False``.
         fuse: Fold BatchNorm into the convolutions after loading (the same function up to
             float rounding, faster).
-        stride16: Also take an earlier block (an ablation, docs/results.md): the output of
-            the last stride-16 block (112-d for Lite0, 120-d for Lite2), 2x2
-            average-pooled onto the stride-32 grid and scaled per image to the final
-            features' mean cell norm (the two parts weigh alike in the cosine readouts),
-            concatenated after the final features (``feature_dim = 1280 + 112``).
     """
 
     def __init__(
@@ -190,7 +168,6 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
         seed: int = 0,
         fuse: bool = True,
         min_width: int = 640,
-        stride16: bool = False,
     ) -> None:
         super().__init__()
         if variant not in VARIANTS:
@@ -223,10 +200,6 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
         # NHWC is markedly faster for depthwise convolutions (oneDNN on CPU, cuDNN on GPU)
         self.model.to(memory_format=torch.channels_last)
         self.feature_dim = int(self.model._conv_head.out_channels)
-        self.stride16_block: int | None = None
-        if stride16:
-            self.stride16_block, channels = _last_stride16_block(self.model)
-            self.feature_dim += channels
         self.stride = 32
         self.scale = float(scale)
         if int(min_width) < 0:
@@ -241,30 +214,9 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
         return (rgb - 0.5) / 0.5
 
     def extract(self, rgb: Tensor) -> Tensor:
-        """Final-conv features ``(B, 1280, H_r/32, W_r/32)`` of the resized image.
-
-        With ``stride16``: ``(B, 1280 + C, H_r/32, W_r/32)``, the last stride-16 block's
-        ``C`` channels appended (class doc).
-        """
+        """Final-conv features ``(B, 1280, H_r/32, W_r/32)`` of the resized image."""
         x = self.normalise(rgb).contiguous(memory_format=torch.channels_last)
-        if self.stride16_block is None:
-            return self.model.extract_features(x).contiguous()
-        m = self.model
-        # extract_features, keeping one intermediate (the blocks run without drop-connect:
-        # the model is in eval mode)
-        x = m._swish(m._bn0(m._conv_stem(x)))
-        early = x
-        for idx, block in enumerate(m._blocks):
-            x = block(x)
-            if idx == self.stride16_block:
-                early = x
-        head = m._swish(m._bn1(m._conv_head(x))).contiguous()
-        early = F.avg_pool2d(early.contiguous(), 2, ceil_mode=True)[
-            ..., : head.shape[2], : head.shape[3]
-        ]
-        # per image and part: the mean cell norm of the stride-16 part matched to the head's
-        scale = head.norm(dim=1).mean((1, 2)) / early.norm(dim=1).mean((1, 2)).clamp_min(1e-6)
-        return torch.cat([head, early * scale[:, None, None, None]], dim=1)
+        return self.model.extract_features(x).contiguous()
 
     def imagenet_logits(self, rgb: Tensor, resolution: int | None = None) -> Tensor:
         """ImageNet class logits through the same preprocessing and feature path.

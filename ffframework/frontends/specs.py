@@ -33,8 +33,6 @@ class EfficientNetLite0Config:
         fuse: Fold BatchNorm into the convolutions (same function up to rounding, faster).
         min_width: Narrower images are upsampled to this width first, so a 320x240 frame
             gives a 20x15 map like a 640x480 one (0 = off: a 10x8 map).
-        stride16: Also the last stride-16 block's features, pooled onto the same grid and
-            concatenated (an ablation: an earlier block beside the final conv).
     """
 
     _target_: str = _EFFNET
@@ -46,7 +44,6 @@ class EfficientNetLite0Config:
     seed: int = 0
     fuse: bool = True
     min_width: int = 640
-    stride16: bool = False
 
 
 @dataclass

@@ -199,8 +199,8 @@ def latent_classifier(head: LabelHead, renderer: Renderer) -> Callable[[Tensor],
     class is ``argmax <G(x), v / |v|>`` (``|G(x)|`` is shared by all ``v``), and with
     ``G(x) = W x + b`` that is ``argmax <x, W^T v> + <b, v>``: the same class from the
     ``h``-dim latent, up to float rounding (near ties may flip). A head with a ``centre``
-    ``c`` compares ``G(x) - c``: the offset becomes ``<b - c, v>``. A decoder with hidden
-    layers is folded the same way through its last linear layer, ``x`` then being what the
+    ``c`` compares ``G(x) - c``: the offset becomes ``<b - c, v>``. A decoder whose last
+    layer is linear is folded the same way through that layer, ``x`` then being what the
     layers before it output.
 
     Args:

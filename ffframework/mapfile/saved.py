@@ -171,6 +171,38 @@ class SavedMap:
 #: Components a saved map rebuilds, in build order.
 MAP_GROUPS = ("renderer", "encoder", "scene")
 
+#: Settings older maps record that the options no longer have, with the one value that
+#: behaves as the options do now: a map saved at that value loads, any other is refused.
+REMOVED_SETTINGS: dict[str, dict[str, Any]] = {
+    "renderer": {
+        "decoder_hidden": 0,
+        "decoder_skip": False,
+        "feature_gradient": "shared",
+        "last_delta": "inf",
+    },
+    "scene": {"latent_head": "auto", "density_activation": "relu"},
+}
+
+
+def drop_removed_settings(group: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """``settings`` without the removed ones (:data:`REMOVED_SETTINGS`) at their old default.
+
+    Raises:
+        ValueError: The map was saved with a removed setting at another value (it would
+            not load as it was trained).
+    """
+    out = dict(settings)
+    for key, default in REMOVED_SETTINGS.get(group, {}).items():
+        if key not in out:
+            continue
+        value = out.pop(key)
+        if value != default:
+            raise ValueError(
+                f"the map was saved with {group}.{key}={value!r}, an option this version no "
+                f"longer has (only {default!r} loads); load it with the version that wrote it"
+            )
+    return out
+
 
 def resolve_component(group: str, node: Any) -> tuple[str, dict[str, Any]]:
     """``(option name, settings)`` of one component of a map config, checked.
@@ -241,7 +273,10 @@ def build_modules(
             raise ValueError(
                 f"the map's config has no {group!r} section; it was not written by `ffusion run`"
             )
-    parts = {g: resolve_component(g, cfg[g]) for g in MAP_GROUPS}
+    parts = {}
+    for group in MAP_GROUPS:
+        name, settings = resolve_component(group, cfg[group])
+        parts[group] = (name, drop_removed_settings(group, settings))
     for group, (name, settings) in parts.items():  # all settings first, then derived values
         registry.check_config_fields(registry.get(group, name).spec.config, settings, group)
     try:  # h as the system derived it: latent_dim, else the scene's hidden_dim

@@ -46,9 +46,12 @@ def config_value(cfg: Any, key: str, default: Any = None) -> Any:
 
 
 def plain(cfg: Any) -> Any:
-    """``cfg`` as plain dicts and lists (interpolations resolved) when it is an OmegaConf node."""
+    """``cfg`` as plain dicts and lists (interpolations resolved) when it is an OmegaConf node.
+
+    Enum values become their names (plain data: a saved map holds no class to import).
+    """
     from omegaconf import DictConfig, ListConfig, OmegaConf
 
     if isinstance(cfg, DictConfig | ListConfig):
-        return OmegaConf.to_container(cfg, resolve=True)
+        return OmegaConf.to_container(cfg, resolve=True, enum_to_str=True)
     return cfg

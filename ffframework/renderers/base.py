@@ -48,11 +48,7 @@ from ffframework.interfaces import (
 from ffframework.renderers.compositing import interval_lengths, render_weights
 from ffframework.renderers.readout import render_frame
 from ffframework.renderers.sampling import depth_band_samples, sample_pdf, stratified_samples
-from ffframework.renderers.specs import RendererConfig
-
-SAMPLING_MODES = ("hierarchical", "stratified", "depth_guided")
-#: What the feature loss may train (:class:`ffframework.renderers.specs.RendererConfig`).
-FEATURE_GRADIENTS = ("shared", "no_weights", "decoder_only")
+from ffframework.renderers.specs import RendererConfig, SamplingMode
 
 
 def _blend(w: Tensor, values: Tensor) -> Tensor:
@@ -85,13 +81,11 @@ class VolumeRenderer(Renderer, abc.ABC):
         latent_dim: ``h``, size of the rendered latent (used by latent rendering).
         n_coarse: Stratified samples per ray (iMAP: 32).
         n_fine: Extra samples per ray (iMAP: 12 importance samples).
-        sampling: ``"hierarchical"``, ``"stratified"`` or ``"depth_guided"``.
-        last_delta: ``"inf"`` (open last interval, NeRF/iMAP) or ``"far"`` (ends at ``far``).
+        sampling: A :class:`ffframework.renderers.specs.SamplingMode` (or its name).
         depth_band: Half-width (metres) of the depth-guided band around the measured depth.
         seed: Seed of any parameter initialisation.
-        feature_gradient: ``"shared"``, ``"no_weights"`` or ``"decoder_only"``: which
-            gradients of the rendered latent reach the scene network (see
-            :class:`ffframework.renderers.specs.RendererConfig`).
+
+    The last interval of every ray is open (``delta = 1e10``, NeRF / iMAP).
     """
 
     def __init__(
@@ -100,11 +94,9 @@ class VolumeRenderer(Renderer, abc.ABC):
         latent_dim: int,
         n_coarse: int = _DEFAULTS.n_coarse,
         n_fine: int = _DEFAULTS.n_fine,
-        sampling: str = _DEFAULTS.sampling,
-        last_delta: str = _DEFAULTS.last_delta,
+        sampling: SamplingMode | str = _DEFAULTS.sampling,
         depth_band: float = _DEFAULTS.depth_band,
         seed: int | None = _DEFAULTS.seed,
-        feature_gradient: str = _DEFAULTS.feature_gradient,
     ) -> None:
         super().__init__()
         name = type(self).__name__
@@ -116,26 +108,20 @@ class VolumeRenderer(Renderer, abc.ABC):
             raise ValueError(
                 f"{name}: need n_coarse >= 1 and n_fine >= 0, got {n_coarse}, {n_fine}"
             )
-        if sampling not in SAMPLING_MODES:
-            raise ValueError(f"{name}: unknown sampling {sampling!r}; choose from {SAMPLING_MODES}")
-        if last_delta not in ("inf", "far"):
-            raise ValueError(f"{name}: unknown last_delta {last_delta!r}; choose 'inf' or 'far'")
+        if sampling not in tuple(SamplingMode):
+            raise ValueError(
+                f"{name}: unknown sampling {sampling!r}; "
+                f"choose from {[m.value for m in SamplingMode]}"
+            )
         if not depth_band > 0:
             raise ValueError(f"{name}: depth_band must be positive, got {depth_band}")
-        if feature_gradient not in FEATURE_GRADIENTS:
-            raise ValueError(
-                f"{name}: unknown feature_gradient {feature_gradient!r}; "
-                f"choose from {FEATURE_GRADIENTS}"
-            )
         self.feature_dim = int(feature_dim)
         self.latent_dim = int(latent_dim)
         self.n_coarse = int(n_coarse)
         self.n_fine = int(n_fine)
-        self.sampling = sampling
-        self.last_delta = last_delta
+        self.sampling = SamplingMode(sampling)
         self.depth_band = float(depth_band)
         self.seed = seed
-        self.feature_gradient = feature_gradient
 
     @property
     def n_samples(self) -> int:
@@ -199,7 +185,9 @@ class VolumeRenderer(Renderer, abc.ABC):
         ray_norm = d.detach().norm(dim=-1).to(tdtype)
 
         n_first = (
-            self.n_samples if self.sampling == "stratified" or self.n_fine == 0 else self.n_coarse
+            self.n_samples
+            if self.sampling == SamplingMode.stratified or self.n_fine == 0
+            else self.n_coarse
         )
         with torch.no_grad():
             t_c, _ = stratified_samples(near_t, far_t, n_first, randomise=rand, generator=generator)
@@ -208,7 +196,7 @@ class VolumeRenderer(Renderer, abc.ABC):
 
         if n_first < self.n_samples:
             with torch.no_grad():
-                delta_c = interval_lengths(t_c, far_t, ray_norm, self.last_delta)
+                delta_c = interval_lengths(t_c, far_t, ray_norm)
                 w_c = render_weights(out_c.density.detach().to(tdtype), delta_c)
                 # Sample i's weight is spread over the interval *before* it, [t_{i-1}, t_i]
                 # (t_{-1} = near): when the density jumps between two samples the surface
@@ -216,7 +204,7 @@ class VolumeRenderer(Renderer, abc.ABC):
                 # mid-point bins, which cover only half of it.)
                 bins = torch.cat([near_t[:, None], t_c], dim=-1)
                 t_f = sample_pdf(bins, w_c, self.n_fine, randomise=rand, generator=generator)
-                if self.sampling == "depth_guided" and depth_hint is not None:
+                if self.sampling == SamplingMode.depth_guided and depth_hint is not None:
                     hint = depth_hint.to(device=t_f.device, dtype=tdtype)
                     has = hint > 0
                     t_g = depth_band_samples(
@@ -325,7 +313,7 @@ class VolumeRenderer(Renderer, abc.ABC):
             rho_sorted = rho_all.gather(-1, order)
         else:
             t_sorted, order, rho_sorted = t_all, None, rho_all
-        delta = interval_lengths(t_sorted, far, ray_norm, self.last_delta)
+        delta = interval_lengths(t_sorted, far, ray_norm)
         w_sorted = render_weights(rho_sorted, delta.to(rho_sorted.dtype))
         t_w = t_sorted.to(w_sorted.dtype)
         depth = (w_sorted * t_w).sum(-1)
@@ -340,26 +328,16 @@ class VolumeRenderer(Renderer, abc.ABC):
             w_eval = torch.where(empty, torch.full_like(w_eval, 1.0 / w_eval.shape[1]), w_eval)
         w_parts = list(w_eval.split(sizes, dim=-1))
 
-        def blend(attr: str, detach_w: bool = False, detach_v: bool = False) -> Tensor | None:
+        def blend(attr: str) -> Tensor | None:
             vals = [getattr(p, attr) for p in parts_out]
             if any(v is None for v in vals):
                 return None
-            ws = [w.detach() for w in w_parts] if detach_w else w_parts
-            vals = [v.detach() for v in vals] if detach_v else vals
-            total = _blend(ws[0], vals[0])
-            for w, v in zip(ws[1:], vals[1:], strict=True):
+            total = _blend(w_parts[0], vals[0])
+            for w, v in zip(w_parts[1:], vals[1:], strict=True):
                 total = total + _blend(w, v)
             return total
 
-        # the feature loss's stop-gradient ablation: its gradient reaches G always, the
-        # density (through the weights) only when "shared", the per-sample latents unless
-        # "decoder_only"
-        grad = self.feature_gradient
-        latent = (
-            blend("latent", detach_w=grad != "shared", detach_v=grad == "decoder_only")
-            if features
-            else None
-        )
+        latent = blend("latent") if features else None
         feature = (
             self.decode(latent)
             if (decode and features and latent is not None and self.feature_dim)
@@ -411,11 +389,5 @@ class VolumeRenderer(Renderer, abc.ABC):
     def extra_repr(self) -> str:  # noqa: D102 - nn.Module hook
         return (
             f"feature_dim={self.feature_dim}, scene_feature_dim={self.scene_feature_dim}, "
-            f"samples={self.n_coarse}+{self.n_fine}, sampling={self.sampling}, "
-            f"last_delta={self.last_delta}"
-            + (
-                ""
-                if self.feature_gradient == "shared"
-                else f", feature_gradient={self.feature_gradient}"
-            )
+            f"samples={self.n_coarse}+{self.n_fine}, sampling={self.sampling.value}"
         )

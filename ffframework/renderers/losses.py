@@ -58,35 +58,21 @@ def geometric_loss(
     return err.mean()
 
 
-#: Kinds of :func:`feature_loss`: the paper's L2, the cosine distance, or both summed.
-FEATURE_LOSSES = ("l2", "cosine", "l2+cosine", "l2_normalised")
+def feature_loss(pred: Tensor, target: Tensor, mask: Tensor | None = None) -> Tensor:
+    """L2 feature loss between rendered and front-end features (paper Sec. 3.3).
 
-
-def feature_loss(
-    pred: Tensor, target: Tensor, mask: Tensor | None = None, kind: str = "l2"
-) -> Tensor:
-    """Feature loss between rendered and front-end features (paper Sec. 3.3: L2).
-
-    ``l2``: mean over valid rows and channels of ``(pred - target)^2``; dividing by ``k``
+    The mean over valid rows and channels of ``(pred - target)^2``; dividing by ``k``
     (mean over channels) keeps the scale independent of the front-end's feature size, so
-    one loss weight works for k = 64 or 1536. ``cosine``: mean over rows of
-    ``1 - cos(pred, target)``, the distance the cosine readouts (``feature_nn``,
-    ``feature_cosine``, the 2D baseline) compare features by, blind to each cell's
-    feature norm. ``l2+cosine``: their sum. ``l2_normalised``: ``l2`` against targets
-    rescaled to one common norm (the mean norm of the batch's targets, no gradient), so
-    every cell weighs alike, as with ``cosine``, at the scale the ``l2`` weight was set for.
+    one loss weight works for k = 64 or 1536.
 
     Args:
         pred: ``(N, k)`` rendered features.
         target: ``(N, k)`` front-end features at the same pixels.
         mask: Optional ``(N,)`` bool, rows to use (e.g. outside the ignored border).
-        kind: One of :data:`FEATURE_LOSSES`.
 
     Returns:
         Scalar loss (0, still differentiable, when no row is valid).
     """
-    if kind not in FEATURE_LOSSES:
-        raise ValueError(f"feature_loss: kind must be one of {FEATURE_LOSSES}, got {kind!r}")
     if pred.shape != target.shape or pred.ndim != 2:
         raise ValueError(
             f"feature_loss: pred {tuple(pred.shape)} and target {tuple(target.shape)} "
@@ -102,14 +88,7 @@ def feature_loss(
         if not bool(mask.any()):
             return _zero_like_graph(pred)
         pred, target = pred[mask], target[mask]
-    if kind == "l2":
-        return F.mse_loss(pred, target)
-    if kind == "l2_normalised":
-        norms = target.norm(dim=1, keepdim=True)
-        unit = target / norms.clamp_min(1e-8)
-        return F.mse_loss(pred, unit * norms.mean().detach())
-    cosine = (1 - F.cosine_similarity(pred, target, dim=1, eps=1e-8)).mean()
-    return cosine if kind == "cosine" else F.mse_loss(pred, target) + cosine
+    return F.mse_loss(pred, target)
 
 
 def semantic_loss(logits: Tensor, labels: Tensor, ignore_index: int = -1) -> Tensor:

@@ -20,8 +20,8 @@ class NaiveRenderer(VolumeRenderer):
     Args:
         feature_dim: ``k`` (the scene outputs ``k``-dim features; 0 = geometry only).
         latent_dim: Ignored (accepted so both renderers share one build contract).
-        **settings: ``n_coarse``, ``n_fine``, ``sampling``, ``last_delta``, ``depth_band``,
-            ``seed``: see :class:`ffframework.renderers.base.VolumeRenderer` (defaults:
+        **settings: ``n_coarse``, ``n_fine``, ``sampling``, ``depth_band``, ``seed``: see
+            :class:`ffframework.renderers.base.VolumeRenderer` (defaults:
             :class:`ffframework.renderers.specs.RendererConfig`).
 
     Attributes:
@@ -35,11 +35,6 @@ class NaiveRenderer(VolumeRenderer):
         **settings: Any,
     ) -> None:
         super().__init__(feature_dim, latent_dim, **settings)
-        if self.feature_gradient == "decoder_only":
-            raise ValueError(
-                "NaiveRenderer: feature_gradient='decoder_only' leaves the feature loss nothing "
-                "to train (naive rendering has no decoder G)"
-            )
         self.scene_feature_dim = self.feature_dim
 
     def decode(self, latent: Tensor) -> Tensor:

@@ -1,8 +1,23 @@
 """Plugin specs of the built-in renderer options (no torch import)."""
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 from ffframework.plugins.spec import PluginSpec
+
+
+class SamplingMode(StrEnum):
+    """Where a renderer places a ray's samples beyond the first stratified pass.
+
+    ``hierarchical``: ``n_fine`` importance samples from the coarse weights (iMAP);
+    ``stratified``: all ``n_coarse + n_fine`` samples stratified; ``depth_guided``: the
+    fine samples in a band around the measured depth where there is one (hierarchical
+    elsewhere).
+    """
+
+    hierarchical = "hierarchical"
+    stratified = "stratified"
+    depth_guided = "depth_guided"
 
 
 @dataclass
@@ -16,25 +31,17 @@ class RendererConfig:
     Attributes:
         n_coarse: Stratified samples per ray (iMAP: 32).
         n_fine: Extra samples per ray (iMAP: 12).
-        sampling: ``hierarchical`` | ``stratified`` | ``depth_guided``.
-        last_delta: ``inf`` (open last interval) | ``far``.
+        sampling: A :class:`SamplingMode`.
         depth_band: Half-width in metres of the depth-guided band.
         seed: Seed of the renderer's own parameters (if it has any).
-        feature_gradient: What the feature loss may train: ``shared`` (everything, the
-            paper's one network), ``no_weights`` (the rendering weights are detached in
-            the feature blend, so the feature loss cannot move the density, i.e. the
-            geometry) or ``decoder_only`` (the per-sample latents are detached too: the
-            features are a trained readout ``G`` of what geometry alone has learnt).
     """
 
     _target_: str = "???"  # OmegaConf's MISSING (not imported: `ffusion list` stays light)
     n_coarse: int = 32
     n_fine: int = 12
-    sampling: str = "hierarchical"
-    last_delta: str = "inf"
+    sampling: SamplingMode = SamplingMode.hierarchical
     depth_band: float = 0.1
     seed: int = 0
-    feature_gradient: str = "shared"
 
 
 @dataclass
@@ -42,18 +49,10 @@ class LatentRendererConfig(RendererConfig):
     """Config of :class:`ffframework.renderers.latent.LatentRenderer` (the paper's method).
 
     ``feature_dim`` (k) and ``latent_dim`` (h) are passed at build time (``assembly.py``);
-    ``seed`` seeds the initialisation of ``G``. The fields: :class:`RendererConfig`, and
-
-    Attributes:
-        decoder_hidden: Width of a hidden layer of ``G`` (0: one linear layer, the paper's
-            Eq. 2; > 0: ``Linear -> ReLU -> Linear``, an ablation, docs/results.md).
-        decoder_skip: With ``decoder_hidden > 0``: the paper's linear ``G`` plus a
-            zero-initialised ``Linear -> ReLU -> Linear`` branch instead of a plain MLP.
+    ``seed`` seeds the initialisation of ``G``. The fields: :class:`RendererConfig`.
     """
 
     _target_: str = "ffframework.renderers.latent.LatentRenderer"
-    decoder_hidden: int = 0
-    decoder_skip: bool = False
 
 
 @dataclass

@@ -9,11 +9,12 @@ heads are linear layers on the last hidden activation (all heads evaluated in
 one fused matmul).
 
 * ``latent``: the per-point feature ``f``. With ``feature_dim == hidden_dim``
-  (latent rendering, ``h``-dim) the default ``latent_head="auto"`` uses the last
-  hidden activation itself as ``f``: a linear head followed by the renderer's
-  linear ``G`` would compose into one linear map anyway (``sum_i w_i (A a_i + c) =
-  A sum_i w_i a_i + c sum_i w_i``), so it adds cost and no expressiveness; any
-  other ``feature_dim`` (e.g. ``k`` for naive rendering) gets a linear head.
+  (latent rendering, ``h``-dim) the last hidden activation itself is ``f``: a linear
+  head followed by the renderer's linear ``G`` would compose into one linear map anyway
+  (``sum_i w_i (A a_i + c) = A sum_i w_i a_i + c sum_i w_i``), so it would add cost and
+  no expressiveness; any other ``feature_dim`` (e.g. ``k`` for naive rendering) gets a
+  linear head.
+* ``density``: ReLU of a linear head (iMAP / NeRF).
 * ``semantics``: logits of the classes defined so far. Their rows live in a
   pre-allocated ``(max_classes, h)`` parameter of which the first ``num_classes``
   rows are used, so :meth:`ImapMLP.add_class` never replaces a parameter: an
@@ -31,9 +32,10 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from ffframework.interfaces import Encoder, FieldOutput, SceneNetwork
+from ffframework.scene.specs import ImapMLPConfig
 
-_DENSITY_ACTIVATIONS = ("relu", "softplus")
-_LATENT_HEADS = ("auto", "linear", "identity")
+#: The scene settings' defaults, stated once (the option's config dataclass).
+_DEFAULTS = ImapMLPConfig()
 
 
 class ImapMLP(SceneNetwork):
@@ -51,10 +53,9 @@ class ImapMLP(SceneNetwork):
         num_classes: Semantic classes at construction (usually 0; clicks add them).
         max_classes: Capacity of the semantic head (rows pre-allocated).
         colour: Add the colour head.
-        density_activation: ``"relu"`` (iMAP/NeRF) or ``"softplus"`` (smooth, never dead).
-        latent_head: ``"auto"``, ``"linear"`` or ``"identity"`` (see module doc; identity needs
-            ``feature_dim == hidden_dim``).
         seed: Seed of the weight initialisation (the global RNG is left untouched).
+
+    The defaults are :class:`ffframework.scene.specs.ImapMLPConfig`'s.
 
     Example:
         >>> from ffframework.encoders.fourier import FourierEncoder
@@ -71,15 +72,13 @@ class ImapMLP(SceneNetwork):
         self,
         encoder: Encoder,
         feature_dim: int,
-        hidden_dim: int = 256,
-        num_layers: int = 4,
-        skip_layers: Sequence[int] = (2,),
-        num_classes: int = 0,
-        max_classes: int = 64,
-        colour: bool = False,
-        density_activation: str = "relu",
-        latent_head: str = "auto",
-        seed: int | None = 0,
+        hidden_dim: int = _DEFAULTS.hidden_dim,
+        num_layers: int = _DEFAULTS.num_layers,
+        skip_layers: Sequence[int] = tuple(_DEFAULTS.skip_layers),
+        num_classes: int = _DEFAULTS.num_classes,
+        max_classes: int = _DEFAULTS.max_classes,
+        colour: bool = _DEFAULTS.colour,
+        seed: int | None = _DEFAULTS.seed,
     ) -> None:
         super().__init__()
         if not isinstance(encoder, nn.Module) or not hasattr(encoder, "out_dim"):
@@ -94,20 +93,6 @@ class ImapMLP(SceneNetwork):
         skips = tuple(int(s) for s in skip_layers)
         if any(not 1 <= s < num_layers for s in skips):
             raise ValueError(f"imap_mlp: skip_layers {list(skips)} must lie in 1..{num_layers - 1}")
-        if density_activation not in _DENSITY_ACTIVATIONS:
-            raise ValueError(
-                f"imap_mlp: unknown density_activation {density_activation!r}; "
-                f"choose from {_DENSITY_ACTIVATIONS}"
-            )
-        if latent_head not in _LATENT_HEADS:
-            raise ValueError(
-                f"imap_mlp: unknown latent_head {latent_head!r}; choose from {_LATENT_HEADS}"
-            )
-        if latent_head == "identity" and feature_dim not in (0, hidden_dim):
-            raise ValueError(
-                f"imap_mlp: latent_head='identity' needs feature_dim == hidden_dim ({hidden_dim}), "
-                f"got feature_dim={feature_dim}"
-            )
         if not 0 <= num_classes <= max_classes:
             raise ValueError(
                 f"imap_mlp: num_classes={num_classes} must lie in 0..max_classes={max_classes}"
@@ -118,12 +103,8 @@ class ImapMLP(SceneNetwork):
         self.num_classes = int(num_classes)
         self.max_classes = int(max_classes)
         self.skip_layers = skips
-        self.density_activation = density_activation
         self.has_colour = bool(colour)
-        self.identity_latent = self.latent_dim > 0 and (
-            latent_head == "identity"
-            or (latent_head == "auto" and self.latent_dim == self.hidden_dim)
-        )
+        self.identity_latent = self.latent_dim > 0 and self.latent_dim == self.hidden_dim
         enc_dim = int(encoder.out_dim)
         fork = torch.random.fork_rng(devices=[]) if seed is not None else _NullContext()
         with fork:
@@ -201,9 +182,7 @@ class ImapMLP(SceneNetwork):
             b = torch.cat([b, self.sem_bias[:c]], dim=0)
         out = F.linear(x, w, b)  # one matmul for every head
         raw_density = out[..., 0]
-        density = (
-            F.relu(raw_density) if self.density_activation == "relu" else F.softplus(raw_density)
-        )
+        density = F.relu(raw_density)
         col = 1 + n_lat
         latent = None
         if with_latent and self.latent_dim:

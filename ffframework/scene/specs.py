@@ -18,8 +18,6 @@ class ImapMLPConfig:
         num_classes: Semantic classes at start (clicks add more).
         max_classes: Capacity of the semantic head.
         colour: Add the colour head (iLabel-style baseline).
-        density_activation: ``relu`` (iMAP) or ``softplus``.
-        latent_head: ``auto`` (identity when feature_dim == hidden_dim), ``linear`` or ``identity``.
         seed: Weight-initialisation seed.
     """
 
@@ -30,8 +28,6 @@ class ImapMLPConfig:
     num_classes: int = 0
     max_classes: int = 64
     colour: bool = False
-    density_activation: str = "relu"
-    latent_head: str = "auto"
     seed: int = 0
 
 

@@ -9,8 +9,7 @@ se(3) increments of the window's keyframe poses (the first keyframe is fixed) on
 * the geometric loss (``renderers.losses.geometric_loss``) of pixels drawn at full
   resolution by image active sampling (:mod:`ffframework.slam.active_sampling`),
 * the feature L2 loss (``renderers.losses.feature_loss``) at sparse feature-map cell
-  centres (``frontends.sampling.feature_cell_centres``, border cells skipped; or at
-  bilinearly interpolated pixels, ``feature_targets=bilinear``), also
+  centres (``frontends.sampling.feature_cell_centres``, border cells skipped), also
   where the sensor has no depth: those rays get no depth hint, so the renderer places
   its samples by the field's own density (hierarchical sampling),
 * the semantic cross-entropy at clicked pixels, cast from their keyframe with its
@@ -154,10 +153,8 @@ class Mapper:
     def _feature_targets(self, kf: Keyframe, gen: torch.Generator) -> tuple[Tensor, Tensor]:
         """Pixels ``(n, 2)`` and targets ``(n, k)`` of one frame's sparse feature supervision.
 
-        ``cells``: random valid cell centres with their own features (paper Sec. III-A:
-        supervision at feature-map resolution). ``bilinear``: uniform random pixels inside
-        the rectangle of valid cell centres, targets interpolated bilinearly (never
-        extrapolated past the outermost centres).
+        Random valid cell centres with their own features (paper Sec. III-A: supervision at
+        feature-map resolution).
         """
         assert kf.features is not None
         k, fh, fw = kf.features.shape
@@ -165,14 +162,8 @@ class Mapper:
         flat, centres = self._cells((fh, fw), (h, w))
         n = min(self.cfg.feature_rays_per_frame, flat.numel())
         dev = self.state.device
-        if self.cfg.feature_targets == "cells":
-            pick = torch.randint(flat.numel(), (n,), generator=gen, device=dev)
-            return centres[pick], kf.features.reshape(k, -1)[:, flat[pick]].T.float()
-        from ffframework.frontends.sampling import sample_features
-
-        lo, hi = centres.min(dim=0).values, centres.max(dim=0).values  # (2,) (u, v)
-        uv = lo + torch.rand((n, 2), generator=gen, device=dev) * (hi - lo)
-        return uv, sample_features(kf.features.float(), uv, (h, w))
+        pick = torch.randint(flat.numel(), (n,), generator=gen, device=dev)
+        return centres[pick], kf.features.reshape(k, -1)[:, flat[pick]].T.float()
 
     # ------------------------------------------------------------------ one step
 
@@ -189,16 +180,6 @@ class Mapper:
             features=features,
             generator=gen,
         )
-
-    def feature_weight(self) -> float:
-        """The feature loss's weight now: ``feature_weight``, ramped over ``feature_warmup``.
-
-        With ``feature_warmup = N > 0`` step ``t`` (counted from 0, the bootstrap's steps
-        included) weighs ``feature_weight * min(1, (t + 1) / N)``.
-        """
-        warmup = self.cfg.feature_warmup
-        ramp = 1.0 if warmup <= 0 else min(1.0, (self._steps + 1) / warmup)
-        return self.cfg.feature_weight * ramp
 
     def step(self, window: list[Keyframe]) -> dict[str, float]:
         """One optimisation step on ``window``; returns the loss terms (floats).
@@ -280,9 +261,7 @@ class Mapper:
                         f"decodes {st.renderer.feature_dim}"
                     )
                 fout = self._render(fuv, intr_w[ffid], poses[ffid], fhint, True, gen)
-                terms["feature"] = self.feature_weight() * losses.feature_loss(
-                    fout.feature, ftarget, kind=cfg.feature_loss
-                )
+                terms["feature"] = cfg.feature_weight * losses.feature_loss(fout.feature, ftarget)
 
         # semantics at clicked pixels of keyframes, with their optimised poses
         if cfg.semantic_weight > 0 and st.scene.num_classes > 0:

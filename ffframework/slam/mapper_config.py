@@ -23,25 +23,18 @@ class MapperConfig:
         iterations: Steps per mapping round (per frame in lockstep mode).
         bootstrap_iterations: Steps on the first frame alone before tracking starts.
         rays_per_frame: Depth rays drawn per window frame (full resolution, active sampling).
-        feature_rays_per_frame: Feature-map cells supervised per window frame.
-        feature_targets: Where the feature targets sit: ``cells`` (the paper: feature-map
-            cell centres, each target a cell's own feature) or ``bilinear`` (uniform random
-            pixels between the outermost valid cell centres, targets interpolated
-            bilinearly from the feature map; an ablation, docs/results.md).
+        feature_rays_per_frame: Feature-map cells supervised per window frame (at the
+            cell centres, each target a cell's own feature: the paper's supervision at
+            feature-map resolution).
         window: Frames per step: the current frame plus ``window - 1`` keyframes (iMAP:
             3 by loss + the newest + the current frame).
         lr: Adam learning rate of the network and renderer parameters; higher than
             iMAP's because a CPU affords few steps per frame.
         pose_lr: Adam learning rate of the keyframe pose increments (0 freezes them).
         depth_weight: Weight of the geometric loss.
-        feature_weight: Weight of the feature loss. The L2 feature loss is a per-channel
-            mean: x10 fits ``G`` in the few hundred steps a CPU run has (docs/results.md).
-        feature_warmup: Mapping steps (the bootstrap's included) over which the feature
-            weight ramps up linearly from 0 (0: constant from the first step, the paper; an
-            ablation of the weight's schedule, docs/results.md).
-        feature_loss: ``l2`` (the paper), ``cosine`` (1 - cosine similarity, the distance
-            of the cosine readouts), ``l2+cosine`` or ``l2_normalised`` (L2 against targets
-            rescaled to one common norm) (:func:`ffframework.renderers.losses.feature_loss`).
+        feature_weight: Weight of the L2 feature loss
+            (:func:`ffframework.renderers.losses.feature_loss`, a per-channel mean): x10 fits
+            ``G`` in the few hundred steps a CPU run has (docs/results.md).
         semantic_weight: Weight of the semantic cross-entropy at clicks.
         colour_weight: Weight of the photometric loss (only when the scene renders colour).
         grid: ``[Gy, Gx]`` regions of image active sampling.
@@ -53,14 +46,11 @@ class MapperConfig:
     bootstrap_iterations: int = 100
     rays_per_frame: int = 200
     feature_rays_per_frame: int = 100
-    feature_targets: str = "cells"
     window: int = 5
     lr: float = 0.005
     pose_lr: float = 0.001
     depth_weight: float = 1.0
     feature_weight: float = 10.0
-    feature_warmup: int = 0
-    feature_loss: str = "l2"
     semantic_weight: float = 1.0
     colour_weight: float = 1.0
     grid: list[int] = field(default_factory=lambda: [8, 8])
@@ -73,7 +63,6 @@ class MapperConfig:
             "bootstrap_iterations",
             "rays_per_frame",
             "feature_rays_per_frame",
-            "feature_warmup",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"mapper.{name} must be >= 0, got {getattr(self, name)}")
@@ -84,16 +73,6 @@ class MapperConfig:
         if not self.lr > 0 or self.pose_lr < 0:
             raise ValueError(
                 f"mapper: need lr > 0 and pose_lr >= 0, got lr={self.lr}, pose_lr={self.pose_lr}"
-            )
-        if self.feature_loss not in ("l2", "cosine", "l2+cosine", "l2_normalised"):
-            raise ValueError(
-                "mapper.feature_loss must be 'l2', 'cosine', 'l2+cosine' or 'l2_normalised', "
-                f"got {self.feature_loss!r}"
-            )
-        if self.feature_targets not in ("cells", "bilinear"):
-            raise ValueError(
-                "mapper.feature_targets must be 'cells' or 'bilinear', "
-                f"got {self.feature_targets!r}"
             )
         if len(self.grid) != 2 or min(self.grid) < 1:
             raise ValueError(f"mapper.grid must be two positive ints, got {self.grid}")

@@ -231,12 +231,10 @@ def test_the_renderer_options_take_one_set_of_defaults():
     )
 
     shared = {k: v for k, v in dataclasses.asdict(RendererConfig()).items() if k != "_target_"}
-    # the latent renderer's own settings: the shape of its decoder G
-    extra = {LatentRendererConfig: {"decoder_hidden": 0, "decoder_skip": False}}
     for cls in (LatentRendererConfig, NaiveRendererConfig):
         own = dataclasses.asdict(cls())
         assert own.pop("_target_") not in ("", MISSING)
-        assert own == {**shared, **extra.get(cls, {})}
+        assert own == shared
         assert [f.name for f in dataclasses.fields(cls)][0] == "_target_"
 
 
@@ -248,9 +246,8 @@ def test_the_paper_preset_restores_the_published_configuration(run_cfg):
     assert paper.tracker._target_.endswith("ImapTracker")
     assert paper.encoder._target_.endswith("OffAxisEncoder")
     assert (paper.encoder.tessellation, paper.encoder.num_freqs) == (2, 10)
-    assert paper.mapper.feature_loss == "l2" and paper.features_every == 1
+    assert paper.features_every == 1
     assert (paper.segmentation.readout, paper.segmentation.holes) == ("full", "map")
-    assert (paper.renderer.decoder_hidden, paper.mapper.feature_targets) == (0, "cells")
     assert paper.segmentation.centre == "none"
     # a command-line value still wins over the preset, and eval takes it too
     assert compose_config("run", ["preset=paper", "scene.hidden_dim=64"]).scene.hidden_dim == 64
@@ -285,7 +282,6 @@ def test_the_fast_preset_shrinks_the_map_and_keeps_the_rest(run_cfg):
     assert fast.scene.hidden_dim == 64 and fast.encoder._target_.endswith("FourierEncoder")
     assert (fast.mapper.iterations, fast.mapper.window) == (5, 3)
     assert (fast.mapper.rays_per_frame, fast.mapper.feature_rays_per_frame) == (100, 50)
-    assert fast.renderer.decoder_hidden == 0 and run_cfg.renderer.decoder_hidden == 0
     # what the preset does not name stays at the defaults of conf/run.yaml
     assert fast.tracker._target_ == run_cfg.tracker._target_
     assert fast.renderer.n_coarse == run_cfg.renderer.n_coarse

@@ -99,20 +99,3 @@ def test_batchnorm_folding_computes_the_same_function():
     torch.testing.assert_close(
         fused.imagenet_logits(img), plain.imagenet_logits(img), rtol=1e-3, atol=1e-3
     )
-
-
-@pytest.mark.parametrize("variant,channels", [("lite0", 112), ("lite2", 120)])
-def test_stride16_appends_the_last_stride16_block_at_the_final_grid(variant, channels):
-    pytest.importorskip(f"efficientnet_{variant}_pytorch_model")
-    plain = build_by_name("frontend", f"efficientnet_{variant}")
-    both = build_by_name("frontend", f"efficientnet_{variant}", {"stride16": True})
-    assert both.feature_dim == 1280 + channels and both.stride == 32
-    x = photo("chelsea")
-    with torch.no_grad():
-        a, b = plain(x), both(x)
-    assert b.shape == (1, 1280 + channels, *a.shape[2:])
-    torch.testing.assert_close(b[:, :1280], a)  # the final features are unchanged
-    # the appended part carries the image (not a constant) at the final part's mean norm
-    early = b[:, 1280:]
-    assert early.std(dim=(2, 3)).mean() > 0
-    torch.testing.assert_close(early.norm(dim=1).mean(), a.norm(dim=1).mean(), rtol=1e-4, atol=0)

@@ -52,38 +52,6 @@ def test_feature_loss_l2_with_mask():
         feature_loss(pred, target[:, :1])
 
 
-def test_feature_loss_cosine_ignores_norm_and_sums_with_l2():
-    pred = torch.tensor([[2.0, 0.0], [0.0, 1.0]])
-    target = torch.tensor([[5.0, 0.0], [1.0, 0.0]])  # same direction; orthogonal
-    assert math.isclose(feature_loss(pred, target, kind="cosine").item(), (0 + 1) / 2)
-    scaled = feature_loss(3 * pred, target, kind="cosine")  # a feature's norm does not count
-    assert math.isclose(scaled.item(), 0.5, rel_tol=1e-6)
-    both = feature_loss(pred, target, kind="l2+cosine").item()
-    assert math.isclose(both, feature_loss(pred, target).item() + 0.5, rel_tol=1e-6)
-    mask = torch.tensor([True, False])
-    assert feature_loss(pred, target, mask, kind="cosine").item() == pytest.approx(0.0, abs=1e-6)
-    pred.requires_grad_(True)
-    feature_loss(pred, target, kind="cosine").backward()
-    assert torch.isfinite(pred.grad).all() and pred.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="kind must be one of"):
-        feature_loss(pred, target, kind="cos")
-
-
-def test_feature_loss_l2_normalised_weighs_every_cell_alike():
-    # targets of norms 1 and 3 along x and y: both rescaled to the mean norm 2
-    target = torch.tensor([[1.0, 0.0], [0.0, 3.0]])
-    pred = torch.tensor([[2.0, 0.0], [0.0, 2.0]])
-    assert feature_loss(pred, target, kind="l2_normalised").item() == pytest.approx(0.0, abs=1e-6)
-    assert feature_loss(pred, target).item() == pytest.approx((1 + 1) / 4)
-    # a cell's error counts the same whatever its target's norm
-    off = feature_loss(torch.tensor([[2.0, 1.0], [0.0, 2.0]]), target, kind="l2_normalised")
-    off2 = feature_loss(torch.tensor([[2.0, 0.0], [1.0, 2.0]]), target, kind="l2_normalised")
-    assert off.item() == pytest.approx(off2.item()) == pytest.approx(1 / 4)
-    # a zero target stays finite
-    zero = feature_loss(pred, torch.zeros(2, 2), kind="l2_normalised")
-    assert torch.isfinite(zero)
-
-
 def test_semantic_loss_ignores_and_validates():
     logits = torch.tensor([[2.0, 0.0], [0.0, 2.0], [5.0, -5.0]])
     labels = torch.tensor([0, -1, 1])

@@ -46,13 +46,11 @@ class BoxScene(SceneNetwork):
         raise NotImplementedError
 
 
-def _view(seed: int, decoder_hidden: int = 0, decoder_skip: bool = False):
+def _view(seed: int):
     scene = BoxScene(seed)
     renderer = LatentRenderer(
         feature_dim=24,
         latent_dim=16,
-        decoder_hidden=decoder_hidden,
-        decoder_skip=decoder_skip,
         n_coarse=16,
         n_fine=8,
         sampling="depth_guided",
@@ -172,19 +170,9 @@ def test_no_depth_all_holes_and_latent_only():
     assert float(far["acc"].min()) > 0.99
 
 
-@pytest.mark.parametrize(
-    ("decoder_hidden", "decoder_skip"),
-    [(0, False), (12, False), (12, True)],
-    ids=["linear_G", "mlp_G", "skip_G"],
-)
 @pytest.mark.parametrize("centred", [False, True], ids=["raw", "centred"])
-def test_latent_classifier_is_the_head_on_decoded_features(decoder_hidden, decoder_skip, centred):
-    scene, renderer, pose, depth = _view(TEST_SEED, decoder_hidden, decoder_skip)
-    if decoder_skip:  # give the branch a say (it starts at zero)
-        with torch.no_grad():
-            renderer.G.out.weight[:, 16:].normal_(
-                0.0, 0.3, generator=torch.Generator().manual_seed(1)
-            )
+def test_latent_classifier_is_the_head_on_decoded_features(centred):
+    scene, renderer, pose, depth = _view(TEST_SEED)
     ref = as_render_output(render_frame(renderer, scene, INTR, pose, 0.1, 4.0, depth=depth))
     centre = ref.feature.mean(0) if centred else None  # the view's mean decoded feature
     heads = _heads(scene, renderer, pose, depth, TEST_SEED, centre)

@@ -7,7 +7,7 @@ from ffframework.encoders.fourier import FourierEncoder
 from ffframework.geometry import generate_rays, se3_exp
 from ffframework.interfaces import Intrinsics, Rays, Renderer
 from ffframework.plugins.registry import build_by_name
-from ffframework.renderers.latent import LatentRenderer, SkipDecoder, split_decoder
+from ffframework.renderers.latent import LatentRenderer
 from ffframework.renderers.losses import feature_loss, geometric_loss
 from ffframework.renderers.naive import NaiveRenderer
 from ffframework.scene.imap_mlp import ImapMLP
@@ -25,43 +25,6 @@ def test_registry_builds_and_scene_feature_dim(name):
         assert isinstance(r.G, torch.nn.Linear) and (r.G.in_features, r.G.out_features) == (16, 8)
         assert any(p is r.G.weight for p in r.parameters())
     assert LatentRenderer(feature_dim=0, latent_dim=16).scene_feature_dim == 0
-
-
-def test_decoder_hidden_makes_G_a_small_mlp():
-    r = build_by_name(
-        "renderer",
-        "latent",
-        {"n_coarse": 4, "n_fine": 2, "decoder_hidden": 12},
-        **renderer_kwargs(),
-    )
-    assert isinstance(r.G, torch.nn.Sequential)
-    assert [type(m) for m in r.G] == [torch.nn.Linear, torch.nn.ReLU, torch.nn.Linear]
-    assert (r.G[0].in_features, r.G[0].out_features, r.G[2].out_features) == (16, 12, 8)
-    latent = torch.randn(5, 16)
-    expected = r.G[2](torch.relu(r.G[0](latent)))
-    torch.testing.assert_close(r.decode(latent), expected)
-    assert r.decode(latent).shape == (5, 8)
-    with pytest.raises(ValueError, match="decoder_hidden"):
-        LatentRenderer(feature_dim=8, latent_dim=16, decoder_hidden=-1)
-
-
-def test_skip_decoder_starts_as_the_linear_G():
-    linear = LatentRenderer(feature_dim=8, latent_dim=16, seed=3)
-    skip = LatentRenderer(
-        feature_dim=8, latent_dim=16, decoder_hidden=12, decoder_skip=True, seed=3
-    )
-    assert isinstance(skip.G, SkipDecoder) and skip.G.out.in_features == 16 + 12
-    latent = torch.randn(5, 16)
-    # same seed: the linear part is the paper's G, the branch adds nothing yet
-    torch.testing.assert_close(skip.decode(latent), linear.decode(latent))
-    with torch.no_grad():
-        skip.G.out.weight[:, 16:].fill_(0.5)
-    branch = 0.5 * torch.relu(skip.G.hidden(latent)).sum(-1, keepdim=True)
-    torch.testing.assert_close(skip.decode(latent), linear.decode(latent) + branch)
-    prefix, last = split_decoder(skip.G)
-    torch.testing.assert_close(last(prefix(latent)), skip.decode(latent))
-    assert split_decoder(linear.G) == (None, linear.G)
-    assert split_decoder(torch.nn.Tanh()) is None
 
 
 @pytest.mark.parametrize("sampling", MODES)
@@ -114,18 +77,19 @@ def test_uniform_density_renderer_matches_analytic_transmittance():
     rho, near, far = 0.4, 0.5, 4.5
     rays = forward_rays(8, tilt=0.5)
     norm = rays.directions.norm(dim=-1)
-    r = LatentRenderer(0, 4, n_coarse=20, n_fine=0, last_delta="far").eval()
+    r = LatentRenderer(0, 4, n_coarse=20, n_fine=0).eval()
     out = r(AnalyticScene(uniform(rho)), rays, near, far)
     t = out.z_vals
     trans = torch.exp(-rho * norm[:, None] * (t - t[:, :1]))
-    delta = torch.cat([t[:, 1:] - t[:, :-1], far - t[:, -1:]], -1) * norm[:, None]
+    # the last interval is open: the last sample absorbs what is left
+    delta = torch.cat([t[:, 1:] - t[:, :-1], torch.full_like(t[:, -1:], torch.inf)], -1)
+    delta = delta * norm[:, None]
     torch.testing.assert_close(
         out.weights, trans * (1 - torch.exp(-rho * delta)), atol=1e-6, rtol=1e-5
     )
-    torch.testing.assert_close(
-        out.acc, 1 - torch.exp(-rho * norm * (far - t[:, 0])), atol=1e-6, rtol=1e-5
-    )
-    assert (out.acc <= 1).all()
+    # the weights before the open end: the analytic opacity up to the last sample
+    torch.testing.assert_close(out.weights[:, :-1].sum(-1), 1 - trans[:, -1], atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(out.acc, torch.ones_like(out.acc), atol=1e-6, rtol=1e-5)
 
 
 def test_features_and_semantics_are_weighted_sums():
@@ -182,14 +146,11 @@ def test_eval_is_deterministic_and_train_is_seeded_random(cls):
 def test_gradients_reach_network_renderer_and_camera_pose(cls):
     k = 8
     r = cls(feature_dim=k, latent_dim=16, n_coarse=8, n_fine=4)
-    # softplus: a tiny ReLU net can start with zero density everywhere (then no gradient at all)
     scene = ImapMLP(
-        FourierEncoder(num_freqs=3),
-        feature_dim=r.scene_feature_dim,
-        hidden_dim=16,
-        num_classes=2,
-        density_activation="softplus",
+        FourierEncoder(num_freqs=3), feature_dim=r.scene_feature_dim, hidden_dim=16, num_classes=2
     )
+    with torch.no_grad():  # a tiny ReLU net can start with zero density everywhere
+        scene.head.bias[0] = 1.0
     intr = Intrinsics(50.0, 50.0, 32.0, 24.0, 64, 48)
     xi = torch.zeros(6, requires_grad=True)
     t0 = torch.eye(4)
@@ -208,43 +169,6 @@ def test_gradients_reach_network_renderer_and_camera_pose(cls):
         assert p.grad is not None and p.grad.abs().sum() > 0, name
     for name, p in r.named_parameters():
         assert p.grad is not None and p.grad.abs().sum() > 0, name
-
-
-@pytest.mark.parametrize("mode", ["shared", "no_weights", "decoder_only"])
-def test_feature_gradient_modes_stop_the_feature_loss_where_they_say(mode):
-    r = LatentRenderer(feature_dim=8, latent_dim=16, n_coarse=8, n_fine=4, feature_gradient=mode)
-    scene = ImapMLP(
-        FourierEncoder(num_freqs=3), feature_dim=16, hidden_dim=16, density_activation="softplus"
-    )
-    rays = generate_rays(
-        torch.rand(30, 2) * 40, Intrinsics(50.0, 50.0, 20.0, 20.0, 40, 40), torch.eye(4)
-    )
-    out = r(scene, rays, 0.3, 4.0, generator=torch.Generator().manual_seed(0))
-    feature_loss(out.feature, torch.randn(30, 8)).backward()
-    grads = {n: p.grad for n, p in scene.named_parameters()}
-    trunk = [g for n, g in grads.items() if n.startswith("layers.")]
-    moved = [g is not None and bool(g.abs().sum() > 0) for g in trunk]
-    # the identity latent is the last hidden activation: the fused head is density only here
-    head_moved = grads["head.weight"] is not None and bool(grads["head.weight"].abs().sum() > 0)
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in r.parameters())
-    if mode == "shared":
-        assert all(moved) and head_moved
-    elif mode == "no_weights":
-        assert any(moved) and not head_moved
-    else:
-        assert not any(moved) and not head_moved
-    # the forward pass is the same function in every mode
-    ref = LatentRenderer(feature_dim=8, latent_dim=16, n_coarse=8, n_fine=4)
-    ref.load_state_dict(r.state_dict())
-    again = ref(scene, rays, 0.3, 4.0, generator=torch.Generator().manual_seed(0))
-    torch.testing.assert_close(again.feature, out.feature)
-
-
-def test_feature_gradient_is_checked():
-    with pytest.raises(ValueError, match="feature_gradient"):
-        LatentRenderer(feature_dim=8, latent_dim=16, feature_gradient="frozen")
-    with pytest.raises(ValueError, match="no decoder"):
-        NaiveRenderer(feature_dim=8, feature_gradient="decoder_only")
 
 
 @pytest.mark.parametrize("cls", [LatentRenderer, NaiveRenderer])

@@ -38,11 +38,6 @@ def test_output_shapes_and_optional_heads():
     assert out.density.shape == (5,)
 
 
-def test_softplus_density_is_positive():
-    out = tiny(density_activation="softplus")(torch.randn(100, 3))
-    assert (out.density > 0).all()
-
-
 def test_trunk_equals_concatenating_skip_implementation():
     net = tiny(feature_dim=0, num_layers=4, skip_layers=(2,))
     p = torch.randn(9, 3)
@@ -61,11 +56,9 @@ def test_latent_head_identity_when_feature_dim_is_hidden():
     assert net.identity_latent
     p = torch.randn(7, 3)
     torch.testing.assert_close(net(p).latent, net.trunk(p))
-    lin = tiny(feature_dim=32, latent_head="linear")
+    lin = tiny(feature_dim=8)
     assert not lin.identity_latent
-    assert lin.head.out_features == 1 + 32
-    with pytest.raises(ValueError, match="identity"):
-        tiny(feature_dim=8, latent_head="identity")
+    assert lin.head.out_features == 1 + 8
 
 
 def test_with_latent_false_skips_feature_head_only():
@@ -147,8 +140,6 @@ def test_bad_arguments_raise():
         tiny()(torch.zeros(3, 4))
     with pytest.raises(ValueError, match="skip_layers"):
         tiny(skip_layers=(0,))
-    with pytest.raises(ValueError, match="density_activation"):
-        tiny(density_activation="exp")
     with pytest.raises(TypeError, match="encoder"):
         ImapMLP("fourier", feature_dim=3)
 

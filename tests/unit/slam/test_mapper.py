@@ -179,36 +179,14 @@ def test_bad_config(kw, msg):
         MapperConfig(**kw)
 
 
-def test_feature_warmup_ramps_the_weight_and_feeds_the_loss():
-    st, mapper = _setup(feature_weight=4.0, feature_warmup=4)
-    kf = st.add_keyframe(room_frame(0, look_pose(0, 0, 0)), look_pose(0, 0, 0), _features())
-    weights, ratios = [], []
-    for _ in range(6):
-        weights.append(mapper.feature_weight())
-        stats = mapper.step([kf])
-        ratios.append(stats["feature"] / weights[-1])  # the unweighted feature loss
-    assert weights == [1.0, 2.0, 3.0, 4.0, 4.0, 4.0]
-    assert all(r > 0 for r in ratios)
-    st2, constant = _setup(feature_weight=4.0)
-    assert constant.feature_weight() == 4.0
-    with pytest.raises(ValueError, match="feature_warmup"):
-        MapperConfig(feature_warmup=-1)
-
-
-def test_bad_feature_targets_name():
-    with pytest.raises(ValueError, match="feature_targets"):
-        MapperConfig(feature_targets="pixels")
-
-
-@pytest.mark.parametrize("kind", ["cells", "bilinear"])
-def test_feature_targets_match_the_feature_map(kind):
-    # a feature map linear in the pixel coordinates: its bilinear interpolation is exact,
-    # so every target must equal the linear function at its pixel
-    st, _ = _setup(feature_targets=kind, feature_rays_per_frame=20)
+def test_feature_targets_are_cell_centres_with_their_own_features():
+    # a feature map linear in the pixel coordinates: every target must equal the linear
+    # function at its pixel
+    st, _ = _setup(feature_rays_per_frame=20)
     mapper = Mapper(
         st,
         EveryNKeyframePolicy(n=2),
-        MapperConfig(feature_targets=kind, feature_rays_per_frame=20),
+        MapperConfig(feature_rays_per_frame=20),
         ignore_border=(1, 1),
     )
     fh, fw = 6, 8
@@ -229,5 +207,5 @@ def test_feature_targets_match_the_feature_map(kind):
     # keyframes may store features in half precision: compare at its resolution
     torch.testing.assert_close(target, expected, rtol=2e-3, atol=1e-2)
     on_centres = torch.isclose(uv[:, :1], u).any(1) & torch.isclose(uv[:, 1:], v).any(1)
-    # cell targets sit on centres; bilinear ones (almost surely) do not
-    assert bool(on_centres.all()) if kind == "cells" else not bool(on_centres.any())
+    # the targets sit on cell centres
+    assert bool(on_centres.all())

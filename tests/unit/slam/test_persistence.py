@@ -281,25 +281,13 @@ def test_resume_keeps_the_records_of_skipped_and_lost_frames(tmp_path):
         persistence.validate_payload(bad, path)
 
 
-@pytest.mark.parametrize("skip", [False, True], ids=["mlp_G", "skip_G"])
-def test_a_map_with_a_hidden_layer_in_G_loads_as_it_was_saved(tmp_path, skip):
-    from ffframework.mapfile.saved import load_saved_map
-    from ffframework.plugins import registry
-    from ffframework.renderers.latent import SkipDecoder
+def test_a_removed_setting_loads_at_its_old_default_and_is_refused_otherwise():
+    from ffframework.mapfile.saved import drop_removed_settings
 
-    renderer = registry.config_for(
-        "renderer",
-        "latent",
-        {"n_coarse": 12, "n_fine": 6, "sampling": "depth_guided", "decoder_hidden": 6,
-         "decoder_skip": skip},
-    )  # fmt: skip
-    system = _run(3, renderer=renderer)
-    assert isinstance(system.state.renderer.G, SkipDecoder if skip else torch.nn.Sequential)
-    path = save_system(system, tmp_path / "map.pt")
-    loaded = load_saved_map(path)
-    assert type(loaded.renderer.G) is type(system.state.renderer.G)
-    latent = torch.randn(4, system.state.renderer.latent_dim)
-    with torch.no_grad():
-        torch.testing.assert_close(
-            loaded.renderer.decode(latent), system.state.renderer.decode(latent)
-        )
+    kept = drop_removed_settings("renderer", {"n_coarse": 8, "decoder_hidden": 0})
+    assert kept == {"n_coarse": 8}
+    assert drop_removed_settings("encoder", {"decoder_hidden": 3}) == {"decoder_hidden": 3}
+    with pytest.raises(ValueError, match=r"renderer\.decoder_hidden=256"):
+        drop_removed_settings("renderer", {"decoder_hidden": 256})
+    with pytest.raises(ValueError, match=r"scene\.density_activation='softplus'"):
+        drop_removed_settings("scene", {"density_activation": "softplus"})
