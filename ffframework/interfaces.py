@@ -460,6 +460,19 @@ class SceneNetwork(nn.Module, abc.ABC):
             f"{type(self).__name__} declares no semantic head (semantic_parameters())"
         )
 
+    def param_groups(self, lr: float) -> list[dict[str, Any]]:
+        """The optimiser's parameter groups of this network at base learning rate ``lr``.
+
+        Each group is a ``torch.optim`` group (``params``, ``lr``) with a ``name``; the
+        mapper builds its optimiser from them. A network whose parts want their own rate
+        (a feature grid beside a decoder) returns one group per part.
+
+        Returns:
+            By default one group ``"scene"`` of every parameter that requires a gradient.
+        """
+        params = [p for p in self.parameters() if p.requires_grad]
+        return [{"params": params, "lr": float(lr), "name": "scene"}]
+
 
 class Renderer(nn.Module, abc.ABC):
     """Volumetric renderer: rays through a scene network into per-ray outputs.
@@ -507,6 +520,40 @@ class Renderer(nn.Module, abc.ABC):
             features: False skips decoding features (e.g. for fast tracking).
             generator: Random generator for sample placement in ``train()`` mode
                 (``eval()`` mode is deterministic).
+        """
+
+    @abc.abstractmethod
+    def decode(self, latent: Tensor) -> Tensor:
+        """Rendered per-ray feature ``(N, scene_feature_dim)`` to the decoded ``(N, k)``."""
+
+    @abc.abstractmethod
+    def render_band(
+        self,
+        scene: SceneNetwork,
+        rays: Rays,
+        near: float | Tensor,
+        far: float | Tensor,
+        depth: Tensor,
+        n_samples: int = 2,
+        band: float | None = None,
+        *,
+        features: bool = True,
+        decode: bool = True,
+    ) -> RenderOutput:
+        """Cheap render of rays whose depth is measured: ``n_samples`` in a band around it.
+
+        The readout of views with depth uses it (:mod:`ffframework.renderers.readout`).
+
+        Args:
+            scene: The scene network.
+            rays: ``N`` rays.
+            near: Near bound, float or ``(N,)``.
+            far: Far bound, float or ``(N,)``.
+            depth: ``(N,)`` measured depth, every entry ``> 0``.
+            n_samples: Samples per ray (>= 1).
+            band: Half-width of the band, metres (None: the renderer's own).
+            features: Render the latent (and decode it unless ``decode`` is False).
+            decode: Decode the latent with :meth:`decode`.
         """
 
 

@@ -76,12 +76,24 @@ class Mapper:
 
     # ------------------------------------------------------------------ optimiser
 
-    def _network_params(self) -> list[Tensor]:
-        return [p for p in self.state.iter_params() if p.requires_grad]
+    def _network_groups(self) -> list[dict[str, Any]]:
+        """Parameter groups of the map, at the mapper's ``lr`` unless the scene says otherwise.
+
+        The scene's own (:meth:`ffframework.interfaces.SceneNetwork.param_groups`), then the
+        renderer's (``G`` of latent rendering).
+        """
+        st = self.state
+        groups = [dict(g) for g in st.scene.param_groups(self.cfg.lr)]
+        renderer = [p for p in st.renderer.parameters() if p.requires_grad]
+        groups.append({"params": renderer, "lr": self.cfg.lr, "name": "renderer"})
+        for g in groups:
+            g["params"] = list(g["params"])
+        return groups
 
     def _sync_optimizer(self) -> None:
         """(Re)build Adam when the network's parameters changed; follow keyframe changes."""
-        net = self._network_params()
+        groups = self._network_groups()
+        net = [p for g in groups for p in g["params"]]
         kfs = {kf.id: kf.delta for kf in self.state.keyframe_list() if not kf.fixed}
         if self.cfg.pose_lr == 0:
             kfs = {}
@@ -90,7 +102,6 @@ class Mapper:
         )
         if self.optimizer is None or not same_net:
             old_state = self.optimizer.state if self.optimizer is not None else {}
-            groups = [{"params": net, "lr": self.cfg.lr, "name": "network"}]
             groups.append({"params": list(kfs.values()), "lr": self.cfg.pose_lr, "name": "poses"})
             self.optimizer = torch.optim.Adam(groups)
             for p in net + list(kfs.values()):
@@ -100,7 +111,7 @@ class Mapper:
             self._backup = None
             return
         if kfs.keys() != self._pose_params.keys():
-            group = self.optimizer.param_groups[1]
+            group = self.optimizer.param_groups[-1]  # the poses' group comes last
             group["params"] = list(kfs.values())
             for kf_id, p in self._pose_params.items():
                 if kf_id not in kfs:
@@ -187,104 +198,162 @@ class Mapper:
         A non-finite loss or gradient skips the step (``{"skipped": 1.0, ...}``) and is
         recorded as an event; parameters are never written then.
         """
-        from ffframework.renderers import losses
-
-        st, cfg = self.state, self.cfg
+        st = self.state
         if not window:
             raise ValueError("mapper: empty window")
         self._sync_classes()
         self._sync_optimizer()
-        assert self.optimizer is not None
-        dev = st.device
         gen = st.generator("mapper")
         st.scene.train()
         st.renderer.train()
-
         poses = torch.stack([kf.pose_differentiable() for kf in window])  # (W, 4, 4)
-        intr_w = torch.stack([kf.intrinsics.to_tensor(dev) for kf in window])  # (W, 4)
+        intr = torch.stack([kf.intrinsics.to_tensor(st.device) for kf in window])  # (W, 4)
 
-        # depth rays: full resolution, image active sampling over valid pixels
+        terms, depth_rays = self._depth_terms(window, poses, intr, gen)
+        terms.update(self._feature_terms(window, poses, intr, gen))
+        terms.update(self._semantic_terms(gen))
+        for hook in self.loss_hooks:
+            terms.update(hook(self, window))
+        if not terms:
+            return {"loss": math.nan, "skipped": 0.0}
+        stats = self._apply(window, terms)
+        if stats["skipped"]:
+            return stats
+        if depth_rays is not None:
+            self._update_statistics(window, *depth_rays)
+        self.last_stats = stats
+        return stats
+
+    # ------------------------------------------------------------------ the ray batches
+
+    def _depth_batch(
+        self, window: list[Keyframe], gen: torch.Generator
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor] | None:
+        """Depth rays of the window: full resolution, image active sampling over valid pixels.
+
+        Returns:
+            ``(uv (n, 2), depth (n,), frame (n,), region (n,))``, or None when no frame of
+            the window has a valid depth pixel.
+        """
         uv_l, d_l, fid_l, reg_l = [], [], [], []
         for j, kf in enumerate(window):
             idx = self._index(kf)
             if idx.num_valid == 0:
                 continue
-            probs = active.region_probabilities(idx, kf.region_loss, cfg.uniform_fraction)
-            rows, cols, reg = active.sample_pixels(idx, cfg.rays_per_frame, probs, gen)
+            probs = active.region_probabilities(idx, kf.region_loss, self.cfg.uniform_fraction)
+            rows, cols, reg = active.sample_pixels(idx, self.cfg.rays_per_frame, probs, gen)
             uv_l.append(torch.stack([cols.float() + 0.5, rows.float() + 0.5], -1))
             d_l.append(kf.depth[rows, cols])
             fid_l.append(torch.full_like(rows, j))
             reg_l.append(reg)
-        terms: dict[str, Tensor] = {}
-        per_ray = None
-        if uv_l:
-            uv, d, fid, reg = torch.cat(uv_l), torch.cat(d_l), torch.cat(fid_l), torch.cat(reg_l)
-            out = self._render(uv, intr_w[fid], poses[fid], d, False, gen)
-            terms["depth"] = cfg.depth_weight * losses.geometric_loss(out, d)
-            with torch.no_grad():
-                per_ray = (out.depth - d).abs() / out.depth_var.clamp_min(1e-4).sqrt()
-            if cfg.colour_weight > 0 and out.colour is not None:
-                rgb = torch.cat(
-                    [kf.rgb[r, c].float() / 255 for kf, r, c in _split_rows(window, uv, fid)]
-                )
-                terms["colour"] = cfg.colour_weight * losses.photometric_loss(out.colour, rgb)
+        if not uv_l:
+            return None
+        return torch.cat(uv_l), torch.cat(d_l), torch.cat(fid_l), torch.cat(reg_l)
 
-        # feature rays: sparse cell centres, also where depth is invalid (no hint there)
-        if (
-            cfg.feature_weight > 0
-            and cfg.feature_rays_per_frame > 0
-            and st.renderer.feature_dim > 0
-        ):
-            fuv_l, ft_l, fh_l, ffid_l = [], [], [], []
-            for j, kf in enumerate(window):
-                if kf.features is None:
-                    continue
-                h, w = kf.hw
-                uvc, target = self._feature_targets(kf, gen)
-                r = (uvc[:, 1] - 0.5).round().long().clamp(0, h - 1)
-                c = (uvc[:, 0] - 0.5).round().long().clamp(0, w - 1)
-                fuv_l.append(uvc)
-                ft_l.append(target)
-                fh_l.append(kf.depth[r, c])
-                ffid_l.append(torch.full((uvc.shape[0],), j, device=dev, dtype=torch.long))
-            if fuv_l:
-                fuv, ftarget, fhint, ffid = (
-                    torch.cat(fuv_l),
-                    torch.cat(ft_l),
-                    torch.cat(fh_l),
-                    torch.cat(ffid_l),
-                )
-                if ftarget.shape[1] != st.renderer.feature_dim:
-                    raise ValueError(
-                        f"mapper: keyframe features have {ftarget.shape[1]} channels but the "
-                        "renderer "
-                        f"decodes {st.renderer.feature_dim}"
-                    )
-                fout = self._render(fuv, intr_w[ffid], poses[ffid], fhint, True, gen)
-                terms["feature"] = cfg.feature_weight * losses.feature_loss(fout.feature, ftarget)
+    def _depth_terms(
+        self, window: list[Keyframe], poses: Tensor, intr: Tensor, gen: torch.Generator
+    ) -> tuple[dict[str, Tensor], tuple[Tensor, Tensor, Tensor] | None]:
+        """The geometric (and photometric) loss of the depth rays.
 
-        # semantics at clicked pixels of keyframes, with their optimised poses
-        if cfg.semantic_weight > 0 and st.scene.num_classes > 0:
-            clicks = st.active_clicks()
-            if clicks:
-                cuv = torch.tensor([[c.u, c.v] for c, _ in clicks], device=dev, dtype=torch.float32)
-                labels = torch.tensor([c.class_id for c, _ in clicks], device=dev, dtype=torch.long)
-                cposes = torch.stack([kf.pose_differentiable() for _, kf in clicks])
-                cintr = torch.stack([kf.intrinsics.to_tensor(dev) for _, kf in clicks])
-                chint = torch.stack(
-                    [kf.depth[_pix(c.v, kf.hw[0]), _pix(c.u, kf.hw[1])] for c, kf in clicks]
-                )
-                sout = self._render(cuv, cintr, cposes, chint, False, gen)
-                if sout.semantics is not None:
-                    terms["semantic"] = cfg.semantic_weight * losses.semantic_loss(
-                        sout.semantics, labels
-                    )
+        Returns:
+            The loss terms, and ``(frame, region, normalised error)`` per ray for the
+            keyframe statistics (None without depth rays).
+        """
+        from ffframework.renderers import losses
 
-        for hook in self.loss_hooks:
-            terms.update(hook(self, window))
+        cfg = self.cfg
+        batch = self._depth_batch(window, gen)
+        if batch is None:
+            return {}, None
+        uv, d, fid, reg = batch
+        out = self._render(uv, intr[fid], poses[fid], d, False, gen)
+        terms = {"depth": cfg.depth_weight * losses.geometric_loss(out, d)}
+        with torch.no_grad():
+            per_ray = (out.depth - d).abs() / out.depth_var.clamp_min(1e-4).sqrt()
+        if cfg.colour_weight > 0 and out.colour is not None:
+            rgb = torch.cat(
+                [kf.rgb[r, c].float() / 255 for kf, r, c in _split_rows(window, uv, fid)]
+            )
+            terms["colour"] = cfg.colour_weight * losses.photometric_loss(out.colour, rgb)
+        return terms, (fid, reg, per_ray)
 
-        if not terms:
-            return {"loss": math.nan, "skipped": 0.0}
+    def _feature_batch(
+        self, window: list[Keyframe], gen: torch.Generator
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor] | None:
+        """Feature rays: sparse cell centres, also where depth is invalid (no hint there).
+
+        Returns:
+            ``(uv (n, 2), target (n, k), depth hint (n,), frame (n,))``, or None when no
+            window frame has features.
+        """
+        uv_l, t_l, hint_l, fid_l = [], [], [], []
+        for j, kf in enumerate(window):
+            if kf.features is None:
+                continue
+            h, w = kf.hw
+            uvc, target = self._feature_targets(kf, gen)
+            r = (uvc[:, 1] - 0.5).round().long().clamp(0, h - 1)
+            c = (uvc[:, 0] - 0.5).round().long().clamp(0, w - 1)
+            uv_l.append(uvc)
+            t_l.append(target)
+            hint_l.append(kf.depth[r, c])
+            fid_l.append(torch.full((uvc.shape[0],), j, device=self.state.device, dtype=torch.long))
+        if not uv_l:
+            return None
+        return torch.cat(uv_l), torch.cat(t_l), torch.cat(hint_l), torch.cat(fid_l)
+
+    def _feature_terms(
+        self, window: list[Keyframe], poses: Tensor, intr: Tensor, gen: torch.Generator
+    ) -> dict[str, Tensor]:
+        """The L2 feature loss (paper Sec. III-A) at the window's feature rays."""
+        from ffframework.renderers import losses
+
+        cfg, renderer = self.cfg, self.state.renderer
+        if cfg.feature_weight <= 0 or cfg.feature_rays_per_frame <= 0 or renderer.feature_dim <= 0:
+            return {}
+        batch = self._feature_batch(window, gen)
+        if batch is None:
+            return {}
+        uv, target, hint, fid = batch
+        if target.shape[1] != renderer.feature_dim:
+            raise ValueError(
+                f"mapper: keyframe features have {target.shape[1]} channels but the renderer "
+                f"decodes {renderer.feature_dim}"
+            )
+        out = self._render(uv, intr[fid], poses[fid], hint, True, gen)
+        return {"feature": cfg.feature_weight * losses.feature_loss(out.feature, target)}
+
+    def _semantic_terms(self, gen: torch.Generator) -> dict[str, Tensor]:
+        """Cross-entropy at the clicked pixels of keyframes, cast with their optimised poses."""
+        from ffframework.renderers import losses
+
+        st = self.state
+        if self.cfg.semantic_weight <= 0 or st.scene.num_classes <= 0:
+            return {}
+        clicks = st.active_clicks()
+        if not clicks:
+            return {}
+        dev = st.device
+        uv = torch.tensor([[c.u, c.v] for c, _ in clicks], device=dev, dtype=torch.float32)
+        labels = torch.tensor([c.class_id for c, _ in clicks], device=dev, dtype=torch.long)
+        poses = torch.stack([kf.pose_differentiable() for _, kf in clicks])
+        intr = torch.stack([kf.intrinsics.to_tensor(dev) for _, kf in clicks])
+        hint = torch.stack([kf.depth[_pix(c.v, kf.hw[0]), _pix(c.u, kf.hw[1])] for c, kf in clicks])
+        out = self._render(uv, intr, poses, hint, False, gen)
+        if out.semantics is None:
+            return {}
+        return {"semantic": self.cfg.semantic_weight * losses.semantic_loss(out.semantics, labels)}
+
+    # ------------------------------------------------------------------ the update
+
+    def _apply(self, window: list[Keyframe], terms: dict[str, Tensor]) -> dict[str, float]:
+        """Backpropagate the summed ``terms`` and take the Adam step, unless not finite.
+
+        Returns:
+            The loss terms as floats, ``loss`` and ``skipped`` (1.0 when nothing was written).
+        """
+        st = self.state
+        assert self.optimizer is not None
         loss = sum(terms.values())
         stats = {name: float(v.detach()) for name, v in terms.items()}
         stats["loss"] = float(loss.detach())
@@ -292,15 +361,15 @@ class Mapper:
             return self._skip(window, f"non-finite mapping loss {stats}", stats)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        params = [p for g in self.optimizer.param_groups for p in g["params"] if p.grad is not None]
-        if not all(bool(torch.isfinite(p.grad).all()) for p in params):
+        grads = [p.grad for g in self.optimizer.param_groups for p in g["params"]]
+        if not _all_finite([g for g in grads if g is not None]):
             self.optimizer.zero_grad(set_to_none=True)
             return self._skip(window, "non-finite mapping gradient", stats)
         with st.map_lock:
-            if self._backup is None or self._steps % max(self.cfg.backup_every, 1) == 0:
-                self._backup = [p.detach().clone() for p in self._net_params]
+            if self._steps % max(self.cfg.backup_every, 1) == 0 or self._backup is None:
+                self._save_backup()
             self.optimizer.step()
-            if not all(bool(torch.isfinite(p).all()) for p in self._net_params):
+            if not _all_finite(self._net_params):
                 self._restore()
                 st.map_version += 1
                 return self._skip(
@@ -309,12 +378,17 @@ class Mapper:
             st.map_version += 1
         self._steps += 1
         st.count("mapping_steps")
-
-        if per_ray is not None:
-            self._update_statistics(window, fid, reg, per_ray)
         stats["skipped"] = 0.0
-        self.last_stats = stats
         return stats
+
+    def _save_backup(self) -> None:
+        """Copy the network's parameters into the backup (allocated once, then refilled)."""
+        params = [p.detach() for p in self._net_params]
+        if self._backup is None or len(self._backup) != len(params):
+            self._backup = [torch.empty_like(p) for p in params]
+        with torch.no_grad():
+            for b, p in zip(self._backup, params, strict=True):
+                b.copy_(p)
 
     def _update_statistics(
         self, window: list[Keyframe], fid: Tensor, reg: Tensor, per_ray: Tensor
@@ -426,3 +500,14 @@ def _split_rows(window: list[Keyframe], uv: Tensor, fid: Tensor):
         sel = fid == j
         if bool(sel.any()):
             yield kf, rows[sel], cols[sel]
+
+
+def _all_finite(tensors: list[Tensor]) -> bool:
+    """True when no tensor holds a NaN or inf (one device sync for all of them).
+
+    A tensor's sum is non-finite when any entry is (NaN and inf propagate; only a sum of
+    finite values beyond the float range overflows, which is treated as non-finite too).
+    """
+    if not tensors:
+        return True
+    return bool(torch.isfinite(torch.stack([t.detach().sum() for t in tensors])).all())
