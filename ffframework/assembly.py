@@ -1,10 +1,12 @@
-"""The one place the map is wired together: renderer(k, h) -> encoder -> scene(encoder, k').
+"""The one place the map is wired together: renderer(k, h) -> [encoder] -> scene([encoder], k').
 
 A map is three components whose sizes depend on each other (Sec. III-B, latent
 rendering): the renderer decodes ``k`` feature channels (the front-end's ``feature_dim``)
 from an ``h``-dim rendered latent, so the scene network must output the per-point
 feature size the renderer asks for (``renderer.scene_feature_dim``: ``h`` for latent
-rendering, ``k`` for naive rendering). :func:`build_map` is used by the online system,
+rendering, ``k`` for naive rendering). A scene network that holds its own encoding (a
+feature grid: ``SceneNetwork.takes_encoder`` False) is built without an encoder.
+:func:`build_map` is used by the online system,
 map loading, the benchmarks and the plug-in contracts alike; the functions at the end
 state, in a tiny CPU form, the build-time keyword arguments each group receives (the
 smoke test of every option, built-in or plug-in, builds it with them).
@@ -28,29 +30,36 @@ __all__ = [
     "latent_dim_of",
     "renderer_kwargs",
     "scene_kwargs",
+    "scene_takes_encoder",
 ]
 
 #: ``builder(group, node, runtime_kwargs) -> component``: how one component is built
 #: (by default :func:`ffframework.plugins.registry.build` on the config node).
 Builder = Callable[[str, Any, dict[str, Any]], Any]
 
-#: Latent width when neither ``latent_dim`` nor ``scene.hidden_dim`` says (the paper's h).
+#: Latent width when neither ``latent_dim`` nor the scene's settings say (the paper's h).
 DEFAULT_LATENT_DIM = 256
 
 
 @dataclass
 class MapModules:
-    """The built map: its renderer, the encoder and the scene network that uses it."""
+    """The built map: its renderer, the encoder (None for a scene with its own) and scene."""
 
     renderer: Renderer
-    encoder: Encoder
+    encoder: Encoder | None
     scene: SceneNetwork
 
 
 def latent_dim_of(cfg: Any) -> int:
-    """``h``: ``cfg.latent_dim``, else ``cfg.scene.hidden_dim``, else 256."""
+    """``h``: ``cfg.latent_dim``, else the scene's ``latent_dim``, else its ``hidden_dim``.
+
+    A scene option whose latent is not its hidden width (a grid) states ``latent_dim`` in
+    its settings; the iMAP MLP's latent is its last hidden activation (``hidden_dim``).
+    256 (the paper's h) when none of them is set.
+    """
     value = (
         config_value(cfg, "latent_dim")
+        or config_value(cfg, "scene.latent_dim")
         or config_value(cfg, "scene.hidden_dim")
         or DEFAULT_LATENT_DIM
     )
@@ -63,6 +72,35 @@ def _registry_builder(group: str, node: Any, kwargs: dict[str, Any]) -> Any:
     from ffframework.plugins import registry
 
     return registry.build(group, node, **kwargs)
+
+
+def scene_takes_encoder(node: Any) -> bool:
+    """Whether the scene option of ``node`` is built with an ``encoder=``.
+
+    ``node`` is a scene config with a ``_target_``, an ``(option name, settings)`` pair
+    (saved maps) or an option name; the implementation's ``takes_encoder`` decides (True
+    when it cannot be found: the build then reports the problem).
+    """
+    from ffframework.plugins import registry
+
+    target = None
+    if isinstance(node, tuple) and node and isinstance(node[0], str):
+        node = node[0]
+    if isinstance(node, str):
+        try:
+            target = registry.get("scene", node).spec.target
+        except registry.PluginError:
+            return True
+    else:
+        target = config_value(node, "_target_")
+    if not isinstance(target, str) or "." not in target:
+        return True
+    try:
+        from hydra.utils import get_class
+
+        return bool(getattr(get_class(target), "takes_encoder", True))
+    except Exception:  # noqa: BLE001 - an unimportable target: the build names it
+        return True
 
 
 def build_map(
@@ -89,12 +127,12 @@ def build_map(
     renderer = build(
         "renderer", cfg["renderer"], {"feature_dim": int(feature_dim), "latent_dim": h}
     )
-    encoder = build("encoder", cfg["encoder"], {})
-    scene = build(
-        "scene",
-        cfg["scene"],
-        {"encoder": encoder, "feature_dim": int(renderer.scene_feature_dim)},
-    )
+    kwargs: dict[str, Any] = {"feature_dim": int(renderer.scene_feature_dim)}
+    encoder = None
+    if scene_takes_encoder(cfg["scene"]):
+        encoder = build("encoder", cfg["encoder"], {})
+        kwargs["encoder"] = encoder
+    scene = build("scene", cfg["scene"], kwargs)
     return MapModules(renderer=renderer, encoder=encoder, scene=scene)
 
 
@@ -123,7 +161,10 @@ def build_map_by_name(
 
 
 def scene_kwargs() -> dict[str, Any]:
-    """A scene network is built with ``encoder=`` and ``feature_dim=`` (per-point feature size)."""
+    """A scene network is built with ``encoder=`` and ``feature_dim=`` (per-point feature size).
+
+    A scene with ``takes_encoder`` False gets no ``encoder=`` (:func:`scene_takes_encoder`).
+    """
     from ffframework.plugins.registry import build_by_name
 
     return {"encoder": build_by_name("encoder", "fourier", {"num_freqs": 2}), "feature_dim": 8}

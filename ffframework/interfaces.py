@@ -431,6 +431,11 @@ class SceneNetwork(nn.Module, abc.ABC):
     #: (renderers use it when no features are needed).
     accepts_with_latent: bool = False
 
+    #: True when the network is built with an ``encoder=`` of the ``encoder`` group; a
+    #: network that holds its own encoding (a feature grid) sets it False and is built
+    #: without one (:func:`ffframework.assembly.build_map`).
+    takes_encoder: bool = True
+
     @abc.abstractmethod
     def forward(self, points: Tensor) -> FieldOutput:
         """Evaluate the field at ``(..., 3)`` world points.

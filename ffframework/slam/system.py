@@ -6,9 +6,10 @@ Components are built in dependency order through
 
 1. ``frontend`` (skipped with ``features=false``): fixes ``k = frontend.feature_dim``;
 2. ``renderer(feature_dim=k, latent_dim=h)`` with ``h = cfg.latent_dim`` or the scene's
-   ``hidden_dim`` (the paper renders an h-dimensional latent and decodes it with G);
-3. ``encoder``;
-4. ``scene(encoder=..., feature_dim=renderer.scene_feature_dim)``;
+   ``latent_dim`` / ``hidden_dim`` (the paper renders an h-dimensional latent and decodes
+   it with G);
+3. ``encoder`` (none for a scene with its own encoding, e.g. ``scene=grid``);
+4. ``scene([encoder=...,] feature_dim=renderer.scene_feature_dim)``;
 5. ``tracker`` and ``keyframe``.
 
 :class:`OnlineSystem` owns the :class:`~ffframework.slam.state.SlamState`, the

@@ -329,3 +329,17 @@ def test_clicks_on_classes_the_ground_truth_does_not_name_are_not_scored(tmp_pat
     assert m["per_class_iou"] == {"my_thing": None}
     assert "not scored" in capsys.readouterr().out
     assert json.loads((tmp_path / "out" / "metrics.json").read_text())["miou"] is None
+
+
+def test_a_grid_map_runs_end_to_end_and_its_saved_map_opens(tmp_path):
+    from ffframework.cli.run import run_task
+    from ffframework.mapfile.saved import load_saved_map
+    from ffframework.scene.grid import GridField
+
+    grid = ["scene=grid", "scene.num_levels=4", "scene.log2_hashmap_size=12"]
+    quick = ["mapper.bootstrap_iterations=10", "tracker.iterations=2", "mapper.iterations=1"]
+    quick += ["keyframe=every_n", "keyframe.n=3", "max_frames=3", "viz=none"]
+    m = run_task(compose_config("run", [*SCENE, *TINY, *grid, *quick]), out_dir=tmp_path)
+    assert 0.0 <= m["miou"] <= 1.0 and m["feature_fidelity"]["n_cells"] > 0
+    saved = load_saved_map(tmp_path / "map.pt")
+    assert isinstance(saved.scene, GridField) and saved.scene.grid.num_levels == 4

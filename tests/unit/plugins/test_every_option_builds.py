@@ -4,6 +4,7 @@ import importlib
 
 import pytest
 
+from ffframework.assembly import scene_takes_encoder
 from ffframework.plugins import registry
 from ffframework.plugins.spec import GROUPS
 
@@ -39,7 +40,10 @@ def test_option_composes_and_builds(group, name, tmp_path):
             + [f"{group}.{k}={_fmt(v)}" for k, v in overrides.items()],
         )
     GlobalHydra.instance().clear()
-    obj = registry.build(group, cfg[group], **_runtime_kwargs(group))
+    kwargs = _runtime_kwargs(group)
+    if group == "scene" and not scene_takes_encoder(cfg[group]):
+        kwargs.pop("encoder")  # a scene with its own encoding (a grid) is built without one
+    obj = registry.build(group, cfg[group], **kwargs)
     assert isinstance(obj, registry.base_class(group))
 
 

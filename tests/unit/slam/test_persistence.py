@@ -291,3 +291,36 @@ def test_a_removed_setting_loads_at_its_old_default_and_is_refused_otherwise():
         drop_removed_settings("renderer", {"decoder_hidden": 256})
     with pytest.raises(ValueError, match=r"scene\.density_activation='softplus'"):
         drop_removed_settings("scene", {"density_activation": "softplus"})
+
+
+def test_a_grid_map_maps_saves_loads_and_refuses_a_table_of_the_wrong_size(tmp_path):
+    from omegaconf import OmegaConf
+
+    from ffframework.mapfile.saved import load_saved_map
+    from ffframework.plugins import registry
+    from ffframework.scene.grid import GridField
+
+    grid = {"hidden_dim": 16, "latent_dim": 16, "num_levels": 4, "log2_hashmap_size": 10}
+    scene = OmegaConf.to_container(registry.config_for("scene", "grid", grid))
+    system = _run(3, scene=scene)
+    assert isinstance(system.scene, GridField) and system.encoder is None
+    names = [g["name"] for g in system.mapper.optimizer.param_groups]
+    assert names == ["grid", "decoder", "renderer", "poses"]
+    lrs = {g["name"]: g["lr"] for g in system.mapper.optimizer.param_groups}
+    assert lrs["grid"] == pytest.approx(system.scene.grid_lr_scale * lrs["decoder"])
+    assert system.state.counters["mapping_steps"] > 0
+    path = save_system(system, tmp_path / "map.pt")
+    loaded = load_saved_map(path)
+    assert isinstance(loaded.scene, GridField)
+    torch.testing.assert_close(loaded.scene.grid.table, system.scene.grid.table)
+    pts = torch.rand(32, 3)
+    with torch.no_grad():
+        a, b = loaded.scene(pts), system.scene.eval()(pts)
+    torch.testing.assert_close(a.density, b.density)
+    torch.testing.assert_close(a.latent, b.latent)
+
+    bad = persistence.load_map(path)
+    bad["scene"]["grid.table"] = bad["scene"]["grid.table"][:-5]
+    persistence.save_map(tmp_path / "bad.pt", bad)
+    with pytest.raises(persistence.MapFormatError, match="cannot rebuild|grid"):
+        load_saved_map(tmp_path / "bad.pt")
