@@ -17,6 +17,10 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "ffframework.bench.render",
         "mapping-step cost of naive vs latent rendering over k",
     ),
+    "mapping": (
+        "ffframework.bench.mapping",
+        "ms per mapping step of the run's mapper, per scene option (MLP vs grid)",
+    ),
     "frontend": ("ffframework.bench.frontend", "ms per 640x480 frame of each feature front-end"),
     "slam": (
         "ffframework.bench.slam",

@@ -1,0 +1,174 @@
+"""``ffusion bench mapping``: ms per mapping step of the run's own mapper, per scene option.
+
+Method: for each scene option (default ``imap_mlp`` and ``grid``) the run config is
+composed exactly as ``ffusion run`` composes it (``conf/run.yaml`` plus ``--set``
+overrides), the online system is built and fed the first ``--frames`` frames of the
+dataset (lockstep, so the window holds real keyframes), and then
+:meth:`ffframework.slam.mapper.Mapper.step` is timed on windows chosen as the run
+chooses them. Per thread count (``--threads``, e.g. ``2,1``), ``--warmup`` untimed steps,
+then ``--repeats`` timed steps, the options interleaved step by step (round-robin) so
+both see the same machine load; ``step_ms`` is the median. ``--profile`` adds the
+``torch.profiler`` table of one option's steps at the first thread count (where the
+time goes, by operator, self CPU time).
+
+The target (reported, not asserted): a mapping step of the defaults takes <= 100 ms on
+2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+TARGET_MS = 100.0
+
+
+def build(scene: str, overrides: Sequence[str], frames: int, seed: int) -> Any:
+    """The online system of ``ffusion run scene=SCENE *overrides`` after ``frames`` frames."""
+    from ffframework.slam.system import build_system
+    from ffframework.config.compose import compose_config
+    from ffframework.plugins import registry
+
+    cfg = compose_config(
+        "run", ["viz=none", "progress=false", f"seed={seed}", f"scene={scene}", *overrides]
+    )
+    system = build_system(cfg)
+    dataset = registry.build("dataset", cfg["dataset"])
+    for i in range(min(frames, len(dataset))):
+        system.process_frame(dataset[i])
+    return system
+
+
+def _step(system: Any) -> float:
+    win = system.mapper.window(None)
+    t0 = time.perf_counter()
+    system.mapper.step(win)
+    if str(system.state.device).startswith("cuda"):
+        import torch
+
+        torch.cuda.synchronize()
+    return (time.perf_counter() - t0) * 1000.0
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Time every option at every thread count; return the JSON record."""
+    import torch
+
+    scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
+    threads = [int(t) for t in args.threads.split(",") if t.strip()]
+    systems = {s: build(s, args.set, args.frames, args.seed) for s in scenes}
+    result: dict[str, Any] = {
+        "benchmark": "mapping",
+        "overrides": list(args.set),
+        "frames": args.frames,
+        "seed": args.seed,
+        "target_ms": TARGET_MS,
+        "cases": [],
+    }
+    for n in threads:
+        torch.set_num_threads(n)
+        samples: dict[str, list[float]] = {s: [] for s in scenes}
+        for r in range(args.warmup + args.repeats):
+            order = scenes[r % len(scenes) :] + scenes[: r % len(scenes)]
+            for s in order:
+                ms = _step(systems[s])
+                if r >= args.warmup:
+                    samples[s].append(ms)
+        for s in scenes:
+            scene = systems[s].scene
+            result["cases"].append(
+                {
+                    "scene": s,
+                    "threads": n,
+                    "step_ms": statistics.median(samples[s]),
+                    "samples_ms": samples[s],
+                    "scene_params": sum(p.numel() for p in scene.parameters()),
+                }
+            )
+    if args.profile:
+        result["profile"] = profile(systems[args.profile], threads[0], args.repeats)
+    return result
+
+
+def profile(system: Any, threads: int, steps: int) -> dict[str, Any]:
+    """Self CPU time per operator over ``steps`` mapping steps (top 15), and the total."""
+    import torch
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    torch.set_num_threads(threads)
+    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            _step(system)
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events) or 1.0
+    top = sorted(events, key=lambda e: e.self_cpu_time_total, reverse=True)[:15]
+    return {
+        "threads": threads,
+        "steps": steps,
+        "total_ms_per_step": total / 1000.0 / steps,
+        "top": [
+            {
+                "op": e.key,
+                "ms_per_step": e.self_cpu_time_total / 1000.0 / steps,
+                "share": e.self_cpu_time_total / total,
+            }
+            for e in top
+        ],
+    }
+
+
+def render_markdown(result: dict[str, Any]) -> str:
+    """The summary table (one row per option and thread count)."""
+    lines = ["| scene | threads | step (ms, median) | parameters | target <= 100 ms |"]
+    lines.append("|---|---|---|---|---|")
+    for c in result["cases"]:
+        met = "met" if c["step_ms"] <= TARGET_MS else "missed"
+        lines.append(
+            f"| {c['scene']} | {c['threads']} | {c['step_ms']:.0f} | {c['scene_params']:,} | "
+            f"{met if c['threads'] == 2 else '-'} |"
+        )
+    prof = result.get("profile")
+    if prof:
+        lines += ["", f"Profile ({prof['threads']} threads, {prof['steps']} steps):", ""]
+        lines += ["| operator | ms per step | share |", "|---|---|---|"]
+        lines += [
+            f"| `{t['op']}` | {t['ms_per_step']:.1f} | {100 * t['share']:.0f} % |"
+            for t in prof["top"]
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line options of ``ffusion bench mapping``."""
+    p = argparse.ArgumentParser(prog="ffusion bench mapping", description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True, help="JSON result file")
+    p.add_argument("--table", help="also write the markdown summary to this file")
+    p.add_argument("--scenes", default="imap_mlp,grid", help="scene options, comma-separated")
+    p.add_argument("--threads", default="2,1", help="torch thread counts, comma-separated")
+    p.add_argument("--frames", type=int, default=10, help="frames fed before timing")
+    p.add_argument("--warmup", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=15)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", default=None, help="scene option to profile (torch.profiler)")
+    p.add_argument(
+        "--set", action="append", default=[], help="a run-config override, e.g. dataset=..."
+    )
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark and write its JSON (and table)."""
+    args = build_parser().parse_args(argv)
+    result = run(args)
+    Path(args.out).write_text(json.dumps(result, indent=2))
+    table = render_markdown(result)
+    if args.table:
+        Path(args.table).write_text(table)
+    print(table)
+    return 0
