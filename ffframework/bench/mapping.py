@@ -1,7 +1,8 @@
 """``ffusion bench mapping``: ms per mapping step of the run's own mapper, per scene option.
 
-Method: for each scene option (default ``imap_mlp`` and ``grid``) the run config is
-composed exactly as ``ffusion run`` composes it (``conf/run.yaml`` plus ``--set``
+Method: for each case (default ``mlp``: the run's defaults, and ``grid``: ``preset=grid``;
+``--case NAME=OVERRIDE,...`` names others) the run config is composed exactly as
+``ffusion run`` composes it (``conf/run.yaml``, the case's overrides, then ``--set``
 overrides), the online system is built and fed the first ``--frames`` frames of the
 dataset (lockstep, so the window holds real keyframes), and then
 :meth:`ffframework.slam.mapper.Mapper.step` is timed on windows chosen as the run
@@ -27,16 +28,17 @@ from typing import Any
 
 TARGET_MS = 100.0
 
+#: The cases timed by default: the run's defaults (the MLP) and the grid map.
+DEFAULT_CASES = {"mlp": [], "grid": ["preset=grid"]}
 
-def build(scene: str, overrides: Sequence[str], frames: int, seed: int) -> Any:
-    """The online system of ``ffusion run scene=SCENE *overrides`` after ``frames`` frames."""
-    from ffframework.slam.system import build_system
+
+def build(overrides: Sequence[str], frames: int, seed: int) -> Any:
+    """The online system of ``ffusion run *overrides`` after ``frames`` frames."""
     from ffframework.config.compose import compose_config
     from ffframework.plugins import registry
+    from ffframework.slam.system import build_system
 
-    cfg = compose_config(
-        "run", ["viz=none", "progress=false", f"seed={seed}", f"scene={scene}", *overrides]
-    )
+    cfg = compose_config("run", ["viz=none", "progress=false", f"seed={seed}", *overrides])
     system = build_system(cfg)
     dataset = registry.build("dataset", cfg["dataset"])
     for i in range(min(frames, len(dataset))):
@@ -59,9 +61,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Time every option at every thread count; return the JSON record."""
     import torch
 
-    scenes = [s.strip() for s in args.scenes.split(",") if s.strip()]
+    cases = dict(DEFAULT_CASES)
+    if args.case:
+        cases = {}
+        for spec in args.case:
+            name, _, over = spec.partition("=")
+            cases[name.strip()] = [o for o in over.split(",") if o.strip()]
+    scenes = list(cases)
     threads = [int(t) for t in args.threads.split(",") if t.strip()]
-    systems = {s: build(s, args.set, args.frames, args.seed) for s in scenes}
+    systems = {s: build([*cases[s], *args.set], args.frames, args.seed) for s in scenes}
     result: dict[str, Any] = {
         "benchmark": "mapping",
         "overrides": list(args.set),
@@ -83,7 +91,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             scene = systems[s].scene
             result["cases"].append(
                 {
-                    "scene": s,
+                    "case": s,
+                    "overrides": cases[s],
+                    "scene": type(scene).__name__,
                     "threads": n,
                     "step_ms": statistics.median(samples[s]),
                     "samples_ms": samples[s],
@@ -125,12 +135,12 @@ def profile(system: Any, threads: int, steps: int) -> dict[str, Any]:
 
 def render_markdown(result: dict[str, Any]) -> str:
     """The summary table (one row per option and thread count)."""
-    lines = ["| scene | threads | step (ms, median) | parameters | target <= 100 ms |"]
+    lines = ["| case | threads | step (ms, median) | parameters | target <= 100 ms |"]
     lines.append("|---|---|---|---|---|")
     for c in result["cases"]:
         met = "met" if c["step_ms"] <= TARGET_MS else "missed"
         lines.append(
-            f"| {c['scene']} | {c['threads']} | {c['step_ms']:.0f} | {c['scene_params']:,} | "
+            f"| {c['case']} | {c['threads']} | {c['step_ms']:.0f} | {c['scene_params']:,} | "
             f"{met if c['threads'] == 2 else '-'} |"
         )
     prof = result.get("profile")
@@ -149,13 +159,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ffusion bench mapping", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, help="JSON result file")
     p.add_argument("--table", help="also write the markdown summary to this file")
-    p.add_argument("--scenes", default="imap_mlp,grid", help="scene options, comma-separated")
+    p.add_argument(
+        "--case",
+        action="append",
+        default=[],
+        help="NAME=OVERRIDE,OVERRIDE,... (repeatable; default: mlp= and grid=preset=grid)",
+    )
     p.add_argument("--threads", default="2,1", help="torch thread counts, comma-separated")
     p.add_argument("--frames", type=int, default=10, help="frames fed before timing")
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--profile", default=None, help="scene option to profile (torch.profiler)")
+    p.add_argument("--profile", default=None, help="case to profile (torch.profiler)")
     p.add_argument(
         "--set", action="append", default=[], help="a run-config override, e.g. dataset=..."
     )

@@ -237,7 +237,8 @@ def _check(
     if not 1 <= hidden_dim <= MAX_DECODER_WIDTH:
         raise ValueError(
             f"grid: hidden_dim must lie in 1..{MAX_DECODER_WIDTH} (a tiny decoder: the "
-            f"capacity is in the grid), got {hidden_dim}"
+            f"capacity is in the grid), got {hidden_dim}; `ffusion run` sizes the MLP at 128, "
+            "so run the grid with preset=grid (or scene.hidden_dim=64)"
         )
     if num_layers not in (1, 2):
         raise ValueError(f"grid: num_layers must be 1 or 2, got {num_layers}")
