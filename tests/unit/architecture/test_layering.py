@@ -21,8 +21,8 @@ PACKAGE = ROOT / "ffframework"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("", "interfaces", "io"),
     ("geometry", "plugins"),
-    ("datasets", "frontends", "encoders", "scene", "renderers"),
-    ("assembly",),
+    ("datasets", "frontends", "encoders", "renderers"),
+    ("assembly", "scene"),
     ("slam",),
     ("mapfile",),
     ("viz",),
