@@ -9,7 +9,7 @@ dataset (lockstep, so the window holds real keyframes), and then
 chooses them. Per thread count (``--threads``, e.g. ``2,1``), ``--warmup`` untimed steps,
 then ``--repeats`` timed steps, the options interleaved step by step (round-robin) so
 both see the same machine load; ``step_ms`` is the median. ``--profile`` adds the
-``torch.profiler`` table of one option's steps at the first thread count (where the
+``torch.profiler`` table of the named cases' steps at the first thread count (where the
 time goes, by operator, self CPU time).
 
 The target (reported, not asserted): a mapping step of the defaults takes <= 100 ms on
@@ -100,8 +100,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     "scene_params": sum(p.numel() for p in scene.parameters()),
                 }
             )
-    if args.profile:
-        result["profile"] = profile(systems[args.profile], threads[0], args.repeats)
+    names = [n.strip() for n in (args.profile or "").split(",") if n.strip()]
+    if names:
+        result["profiles"] = {n: profile(systems[n], threads[0], args.repeats) for n in names}
     return result
 
 
@@ -143,9 +144,13 @@ def render_markdown(result: dict[str, Any]) -> str:
             f"| {c['case']} | {c['threads']} | {c['step_ms']:.0f} | {c['scene_params']:,} | "
             f"{met if c['threads'] == 2 else '-'} |"
         )
-    prof = result.get("profile")
-    if prof:
-        lines += ["", f"Profile ({prof['threads']} threads, {prof['steps']} steps):", ""]
+    for name, prof in result.get("profiles", {}).items():
+        lines += [
+            "",
+            f"Profile of `{name}` ({prof['threads']} threads, {prof['steps']} steps, "
+            f"{prof['total_ms_per_step']:.0f} ms of operator time per step):",
+            "",
+        ]
         lines += ["| operator | ms per step | share |", "|---|---|---|"]
         lines += [
             f"| `{t['op']}` | {t['ms_per_step']:.1f} | {100 * t['share']:.0f} % |"
@@ -170,7 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--profile", default=None, help="case to profile (torch.profiler)")
+    p.add_argument(
+        "--profile", default=None, help="cases to profile (torch.profiler), comma-separated"
+    )
     p.add_argument(
         "--set", action="append", default=[], help="a run-config override, e.g. dataset=..."
     )
