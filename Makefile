@@ -34,6 +34,7 @@ bench: setup
 	$(BIN)/ffusion bench frontend --out docs/bench/frontend.json --table docs/benchmarks.md
 	$(BIN)/ffusion bench viz --out docs/bench/viz.json --table docs/benchmarks.md
 	$(BIN)/ffusion bench slam --out docs/bench/slam.json --table docs/benchmarks.md
+	$(BIN)/ffusion bench mapping --out docs/bench/mapping.json --table docs/benchmarks.md
 
 clean:
 	rm -rf outputs .pytest_cache .venv-latest

@@ -19,7 +19,6 @@ The target (reported, not asserted): a mapping step of the defaults takes <= 100
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from collections.abc import Sequence
@@ -70,8 +69,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     scenes = list(cases)
     threads = [int(t) for t in args.threads.split(",") if t.strip()]
     systems = {s: build([*cases[s], *args.set], args.frames, args.seed) for s in scenes}
+    from ffframework.bench.report import load_average, machine_info
+
     result: dict[str, Any] = {
         "benchmark": "mapping",
+        "machine": machine_info(),
+        "load_average_start": load_average(),
         "overrides": list(args.set),
         "frames": args.frames,
         "seed": args.seed,
@@ -162,8 +165,10 @@ def render_markdown(result: dict[str, Any]) -> str:
 def build_parser() -> argparse.ArgumentParser:
     """Command-line options of ``ffusion bench mapping``."""
     p = argparse.ArgumentParser(prog="ffusion bench mapping", description=__doc__.split("\n")[0])
+    from ffframework.bench.report import add_table_argument
+
     p.add_argument("--out", required=True, help="JSON result file")
-    p.add_argument("--table", help="also write the markdown summary to this file")
+    add_table_argument(p)
     p.add_argument(
         "--case",
         action="append",
@@ -186,11 +191,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and write its JSON (and table)."""
+    from ffframework.bench.report import update_docs_section, write_json
+
     args = build_parser().parse_args(argv)
     result = run(args)
-    Path(args.out).write_text(json.dumps(result, indent=2))
+    write_json(Path(args.out), result)
     table = render_markdown(result)
     if args.table:
-        Path(args.table).write_text(table)
+        update_docs_section("mapping", table, args.table)
     print(table)
     return 0

@@ -195,6 +195,10 @@ class GridField(SceneNetwork):
             {"params": rest, "lr": float(lr), "name": "decoder"},
         ]
 
+    def semantic_parameters(self) -> list[nn.Parameter]:
+        """``sem_weight`` and ``sem_bias``: the semantic head ``ffusion label`` trains."""
+        return [self.sem_weight, self.sem_bias]
+
     def add_class(self) -> int:
         """Activate one more semantic logit; existing logits are unchanged.
 
