@@ -292,8 +292,8 @@ class Mapper:
                 continue
             h, w = kf.hw
             uvc, target = self._feature_targets(kf, gen)
-            r = (uvc[:, 1] - 0.5).round().long().clamp(0, h - 1)
-            c = (uvc[:, 0] - 0.5).round().long().clamp(0, w - 1)
+            r = geometry.pixel_index(uvc[:, 1], h)
+            c = geometry.pixel_index(uvc[:, 0], w)
             uv_l.append(uvc)
             t_l.append(target)
             hint_l.append(kf.depth[r, c])
@@ -338,7 +338,12 @@ class Mapper:
         labels = torch.tensor([c.class_id for c, _ in clicks], device=dev, dtype=torch.long)
         poses = torch.stack([kf.pose_differentiable() for _, kf in clicks])
         intr = torch.stack([kf.intrinsics.to_tensor(dev) for _, kf in clicks])
-        hint = torch.stack([kf.depth[_pix(c.v, kf.hw[0]), _pix(c.u, kf.hw[1])] for c, kf in clicks])
+        hint = torch.stack(
+            [
+                kf.depth[geometry.pixel_index(c.v, kf.hw[0]), geometry.pixel_index(c.u, kf.hw[1])]
+                for c, kf in clicks
+            ]
+        )
         out = self._render(uv, intr, poses, hint, False, gen)
         if out.semantics is None:
             return {}
@@ -484,18 +489,13 @@ class Mapper:
         return out
 
 
-def _pix(x: float, size: int) -> int:
-    """Integer pixel of a coordinate with centres at +0.5 (clamped into the image)."""
-    return min(max(int(math.floor(x)), 0), size - 1)
-
-
 def _split_rows(window: list[Keyframe], uv: Tensor, fid: Tensor):
     """Per window frame: ``(keyframe, rows, cols)`` of the rays in ``uv`` that belong to it.
 
     Rays are grouped by frame, so the concatenation follows the order of ``uv``.
     """
-    rows = (uv[:, 1] - 0.5).round().long()
-    cols = (uv[:, 0] - 0.5).round().long()
+    rows = geometry.pixel_index(uv[:, 1])
+    cols = geometry.pixel_index(uv[:, 0])
     for j, kf in enumerate(window):
         sel = fid == j
         if bool(sel.any()):
