@@ -1,29 +1,35 @@
-"""``ffusion bench slam``: ATE and real-time rates of the online loop on real sequences.
+"""``ffusion bench slam``: ATE, per-frame cost and memory of the online loop on real sequences.
 
 Cases (each a run of the system composed from ``conf/run.yaml`` plus the overrides
 recorded in the JSON), each run once per tracker option of ``--trackers`` (default
 :data:`TRACKERS`: ``imap``, ``rgbd_odometry``, ``hybrid``, side by side; the fast preset
-takes only the tracker settings an option has, :data:`FAST_TRACKER_OVERRIDES`):
+takes only the tracker settings an option has, :data:`FAST_TRACKER_OVERRIDES`) and once
+per frame stride of ``--strides`` (``dataset.stride=S``: every S-th frame, i.e. S times
+the motion between frames, as a camera moved faster or frames dropped):
 
-* ``lockstep`` on ``sun3d-office-a``, ``sun3d-office-b`` and ``icl-livingroom-micro``
-  (640x480, the default ``efficientnet_lite0`` features, the default CPU configuration):
-  ATE RMSE against the sequences' reference poses (reconstructions, not motion capture)
-  after SE(3) Umeyama alignment, and the label-free feature fidelity of the map on the
-  frames that were not keyframes (:func:`ffframework.eval.fidelity.run_fidelity`).
-  Targets: ATE <= 2 cm, <= 0.5 s per frame.
-* ``realtime`` at 640x480 with ``efficientnet_lite0`` features, frames arriving at the
-  recorded 30 Hz, on the same sequences: with the default configuration, and (on the
-  first sequence only, to bound the time) with the faster :data:`FAST_OVERRIDES` preset
-  (smaller network, fewer samples and iterations), with features on and off. Tracking
-  and mapping rates (1 / mean time per call), mapping rounds, dropped frames. Targets:
-  tracking >= 15 Hz, mapping >= 2 Hz, ATE <= 3 cm.
+* ``lockstep`` on each sequence of :data:`SEQUENCES` (``sun3d-office-a``,
+  ``sun3d-office-b``, ``icl-livingroom-micro``, ``tum-fr1-xyz``; 640x480, the default
+  ``efficientnet_lite0`` features, the default CPU configuration), the whole sequence
+  unless ``--frames`` says fewer: ATE RMSE by evo after SE(3) Umeyama alignment
+  (``ffframework.slam.metrics``; the sun3d and ICL reference poses are reconstructions,
+  fr1/xyz's motion capture), milliseconds per frame, their course over the run
+  (``frame_ms_curve``: mean per tenth of the run), peak RSS of the case
+  (``peak_rss_mb``), keyframes kept and evicted and their memory, and the label-free
+  feature fidelity of the map on the frames that were not keyframes
+  (:func:`ffframework.eval.fidelity.run_fidelity`; ``--no-fidelity`` skips it).
+* ``realtime``: frames arriving at the recorded 30 Hz (divided by the stride), with the
+  default configuration and (on the first sequence only, to bound the time) the faster
+  :data:`FAST_OVERRIDES` preset with features on and off: tracking and mapping rates
+  (1 / mean time per call), mapping rounds, dropped frames.
 
 ``--seconds S`` plays each realtime sequence forwards and backwards for ``S`` seconds
 of sensor time (:class:`PingPong`) for steadier rates; the turn at each end is an
 instantaneous reversal that the constant-velocity prediction cannot follow, so the
 ATE of such runs is not meaningful.
 
-Writes ``--out`` (JSON) and, with ``--table PAGE``, the ``slam`` section of ``PAGE``.
+Writes the JSON to ``--out`` (rewritten after every case) and, with ``--table PATH``,
+a Markdown table of the records there. Targets and measured results:
+``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -46,6 +52,10 @@ __all__ = [
     "TRACKERS",
     "fast_overrides",
     "run_case",
+    "per_frame_curve",
+    "peak_rss_mb",
+    "reset_peak_rss",
+    "table",
 ]
 
 #: Lockstep sequences of ``../shared/data`` and the dataset option that reads each.
@@ -53,6 +63,7 @@ SEQUENCES: dict[str, tuple[str, ...]] = {
     "sun3d-office-a": ("dataset=threedmatch",),
     "sun3d-office-b": ("dataset=threedmatch",),
     "icl-livingroom-micro": ("dataset=open3d_recon",),
+    "tum-fr1-xyz": ("dataset=tum",),
 }
 
 #: Settings of every case (the CPU configuration of ``conf/run.yaml`` is used as is;
@@ -141,16 +152,22 @@ def _compose(overrides: Sequence[str]) -> Any:
 
 
 def run_case(
-    name: str, overrides: Sequence[str], frames: int, realtime: bool, seconds: float = 0.0
+    name: str,
+    overrides: Sequence[str],
+    frames: int | None,
+    realtime: bool,
+    seconds: float = 0.0,
+    fidelity: bool = True,
 ) -> dict[str, Any]:
     """Run one case and return its record.
 
     Args:
         name: Case label.
         overrides: Hydra overrides of ``conf/run.yaml``.
-        frames: Frames of the sequence to use.
+        frames: Frames of the (strided) sequence to use; None: all of them.
         realtime: Realtime mode (else lockstep).
         seconds: Realtime only: loop the sequence (:class:`PingPong`) for this sensor time.
+        fidelity: Lockstep only: score the label-free feature fidelity of the map.
     """
     import torch
 
@@ -161,6 +178,8 @@ def run_case(
     threads = torch.get_num_threads()
     cfg = _compose(overrides)
     dataset = registry.build("dataset", cfg.dataset)
+    frames = len(dataset) if frames is None else min(int(frames), len(dataset))
+    reset_peak_rss()
     t0 = time.perf_counter()
     system = build_system(cfg)
     try:
@@ -186,15 +205,17 @@ def run_case(
     wall_s = time.perf_counter() - t0
     m = system.metrics()
     timings = system.timings
-    fidelity = None
-    if not realtime:  # a realtime case's PingPong stream re-indexes its frames
+    peak_rss = peak_rss_mb()  # of the run itself, before the fidelity readout
+    scores = None
+    if fidelity and not realtime:  # a realtime case's PingPong stream re-indexes its frames
         from ffframework.eval.fidelity import run_fidelity
 
-        fidelity = run_fidelity(system, dataset, seed=int(cfg.seed))
+        scores = run_fidelity(system, dataset, seed=int(cfg.seed))
     rec: dict[str, Any] = {
         "case": name,
         "mode": m["mode"],
         "sequence": Path(str(cfg.dataset.path)).name,
+        "stride": int(cfg.dataset.get("stride", 1)),
         "features": bool(system.features_enabled),
         "frontend": type(system.frontend).__name__ if system.frontend is not None else None,
         "frames_offered": min(frames, len(stream))
@@ -214,19 +235,45 @@ def run_case(
         "bootstrap_s": m["bootstrap_s"],
         "wall_s": wall_s,
         "ms_per_frame": 1000 * wall_s / m["frames"] if m["frames"] else None,
+        "frame_ms_curve": per_frame_curve(timings["frame"]),
         "params_bytes": m["params_bytes"],
-        "peak_rss_mb": _peak_rss_mb(),
-        "fidelity_cosine": None if fidelity is None else fidelity["mean_cosine"],
-        "fidelity_agreement": None if fidelity is None else fidelity["label_agreement"],
-        "feature_fidelity": fidelity,
+        "peak_rss_mb": peak_rss,
+        "keyframes_evicted": int(m.get("keyframes_evicted", 0)),
+        "keyframe_mb": system.state.keyframe_bytes() / 2**20,
+        "frames_lost": len(system.lost_frames()),
+        "fidelity_cosine": None if scores is None else scores["mean_cosine"],
+        "fidelity_agreement": None if scores is None else scores["label_agreement"],
+        "feature_fidelity": scores,
         "tracker": str(cfg.tracker._target_).rsplit(".", 1)[-1],
         "overrides": list(overrides),
     }
     return rec
 
 
-def _peak_rss_mb() -> float | None:
-    """Peak resident memory of this process so far, MiB (None where the OS does not say)."""
+def reset_peak_rss() -> bool:
+    """Reset this process's peak resident memory (Linux ``clear_refs`` 5); False where unsupported.
+
+    So each case of a benchmark reports its own peak, not the largest of the cases before it.
+    """
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def peak_rss_mb() -> float | None:
+    """Peak resident memory of this process since the last :func:`reset_peak_rss`, MiB.
+
+    ``VmHWM`` of ``/proc/self/status``; elsewhere the process's lifetime peak
+    (``getrusage``), or None where the OS says neither.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024  # kB
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         import resource
 
@@ -235,75 +282,83 @@ def _peak_rss_mb() -> float | None:
         return None
 
 
+def per_frame_curve(seconds: Sequence[float], parts: int = 10) -> list[float]:
+    """Mean milliseconds per frame in each of ``parts`` consecutive, equal parts of the run.
+
+    A flat curve is a run at constant cost; a rising one grows with the map or keyframes.
+    Fewer frames than ``parts`` give one value per frame.
+    """
+    n = len(seconds)
+    if n == 0:
+        return []
+    parts = min(int(parts), n)
+    bounds = [round(i * n / parts) for i in range(parts + 1)]
+    return [
+        round(1000 * sum(seconds[a:b]) / (b - a), 1)
+        for a, b in zip(bounds, bounds[1:], strict=False)
+        if b > a
+    ]
+
+
 def _mean(xs: Sequence[float]) -> float:
     return sum(xs) / len(xs) if xs else math.nan
 
 
-def _body(records: list[dict[str, Any]], info: dict[str, Any]) -> str:
+#: Columns of the Markdown table (``--table``).
+TABLE_COLUMNS: tuple[str, ...] = (
+    "case",
+    "sequence",
+    "stride",
+    "frames",
+    "frames_dropped",
+    "frames_lost",
+    "keyframes",
+    "keyframes_evicted",
+    "ate_rmse_cm",
+    "tracking_hz",
+    "mapping_hz",
+    "ms_per_frame",
+    "track_ms",
+    "map_round_ms",
+    "features_ms",
+    "peak_rss_mb",
+    "fidelity_cosine",
+)
+
+
+def table(records: list[dict[str, Any]], info: dict[str, Any]) -> str:
+    """A Markdown table of ``records`` under one line saying where they were measured."""
     from ffframework.bench.report import markdown_table
 
-    cols = [
-        "case",
-        "sequence",
-        "frames",
-        "frames_dropped",
-        "keyframes",
-        "ate_rmse_cm",
-        "tracking_hz",
-        "mapping_hz",
-        "mapping_rounds",
-        "ms_per_frame",
-        "track_ms",
-        "map_round_ms",
-        "features_ms",
-        "bootstrap_s",
-        "peak_rss_mb",
-        "fidelity_cosine",
-        "fidelity_agreement",
-        "tracking_failures",
-    ]
     return "\n".join(
         [
-            "## SLAM: ATE and real-time rates (`ffusion bench slam`)",
+            f"Machine: {info.get('processor')}, {info.get('cpu_count')} cores, torch "
+            f"{info.get('torch')}, device {info.get('device')}, {info.get('date')}; 1-minute "
+            f"load average {info.get('load_average_before')} before, "
+            f"{info.get('load_average_after')} after.",
             "",
-            f"Machine: {info['processor']}, {info['cpu_count']} cores, torch {info['torch']}, "
-            f"device {info['device']}, {info['date']}; 1-minute load average "
-            f"{info.get('load_average_before')} before and {info.get('load_average_after')} after "
-            "(other processes share the cores: read times as upper bounds). "
-            "Reference poses of the sun3d sequences come "
-            "from a reconstruction (not motion capture). ATE: SE(3) Umeyama alignment of "
-            "positions, no scale (docs/slam.md). `mapping_hz` counts mapping rounds "
-            "(`mapper.iterations` steps "
-            "on one window); rates are 1 / mean time per call.",
-            "Targets: lockstep ATE <= 2 cm and <= 500 `ms_per_frame` (all in); realtime with "
-            "features at 30 Hz: tracking >= 15 Hz, mapping >= 2 Hz, ATE <= 3 cm. "
-            "`peak_rss_mb`: the benchmark process's peak so far (cases run one after another "
-            "in one process). `fidelity_*`: label-free feature fidelity on the non-keyframes "
-            "(mean cosine of decoded vs 2D features; agreement of nearest-probe labels).",
+            markdown_table(records, list(TABLE_COLUMNS)),
             "",
-            markdown_table(records, cols),
-            "",
-            "Reproduce: `ffusion bench slam --out docs/bench/slam.json`.",
         ]
     )
 
 
 def main(argv: Sequence[str]) -> int:
     """Run the benchmark; ``--help`` lists the options."""
-    from ffframework.bench.report import (
-        add_table_argument,
-        load_average,
-        machine_info,
-        update_docs_section,
-        write_json,
-    )
+    from ffframework.bench.report import load_average, machine_info, write_json
 
     p = argparse.ArgumentParser(prog="ffusion bench slam", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", required=True, help="JSON file to write")
+    p.add_argument("--out", default="bench-slam.json", help="JSON output file")
+    p.add_argument("--table", default=None, help="also write a Markdown table to this file")
     p.add_argument(
         "--data", default=None, help="folder holding the sequences (default ../shared/data)"
     )
-    p.add_argument("--frames", type=int, default=50, help="frames of each lockstep sequence")
+    p.add_argument(
+        "--frames", type=int, default=None, help="frames of each (strided) sequence (default: all)"
+    )
+    p.add_argument(
+        "--strides", default="1", help="comma-separated frame strides, each case per stride"
+    )
     p.add_argument(
         "--seconds", type=float, default=0.0, help="loop realtime cases for this sensor time"
     )
@@ -315,23 +370,31 @@ def main(argv: Sequence[str]) -> int:
     p.add_argument(
         "--sequences",
         default=",".join(SEQUENCES),
-        help="comma-separated lockstep sequences (default: all of them)",
+        help="comma-separated sequences (default: all of them)",
     )
     p.add_argument("--skip-lockstep", action="store_true")
     p.add_argument("--skip-realtime", action="store_true")
-    add_table_argument(p)
-    p.add_argument("--from-json", default=None, help="only write --table's section from this JSON")
+    p.add_argument("--no-fast", action="store_true", help="no fast-preset realtime cases")
+    p.add_argument("--no-fidelity", action="store_true", help="skip the feature-fidelity score")
+    p.add_argument("--from-json", default=None, help="only write --table from this JSON")
     p.add_argument("overrides", nargs="*", help="extra Hydra overrides for every case (key=value)")
     ns = p.parse_args(list(argv))
     if ns.from_json:
         import json
 
-        saved = json.loads(Path(ns.from_json).read_text())
         if not ns.table:
-            print("ffusion bench slam: --from-json writes a table: give --table PAGE")
+            print("ffusion bench slam: --from-json needs --table PATH")
             return 2
-        update_docs_section("slam", _body(saved["records"], saved["machine"]), ns.table)
+        saved = json.loads(Path(ns.from_json).read_text())
+        Path(ns.table).write_text(table(saved["records"], saved["machine"]))
         return 0
+    try:
+        strides = [int(x) for x in ns.strides.split(",") if x.strip()]
+    except ValueError:
+        strides = []
+    if not strides or min(strides) < 1:
+        print(f"ffusion bench slam: --strides takes positive integers, got {ns.strides!r}")
+        return 2
     data = Path(ns.data) if ns.data else _shared_data()
     sequences = [q.strip() for q in ns.sequences.split(",") if q.strip()]
     if not sequences or set(sequences) - set(SEQUENCES):
@@ -353,10 +416,9 @@ def main(argv: Sequence[str]) -> int:
         print(f"ffusion bench slam: unknown tracker options {unknown or trackers}; known: {known}")
         return 2
     base = [*CPU_OVERRIDES, *ns.overrides]
-    load_before = load_average()
     records: list[dict[str, Any]] = []
     info = machine_info("cpu")
-    info["load_average_before"] = load_before
+    info["load_average_before"] = load_average()
 
     def record(rec: dict[str, Any]) -> None:
         # the JSON is rewritten after every case, so an interrupted benchmark keeps its cases
@@ -364,43 +426,39 @@ def main(argv: Sequence[str]) -> int:
         print(_line(rec), flush=True)
         info["load_average_after"] = load_average()
         write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
+        if ns.table:
+            Path(ns.table).write_text(table(records, info))
 
-    if not ns.skip_lockstep:
-        for seq in sequences:
-            reader = SEQUENCES[seq]
-            for tracker in trackers:
-                ov = [
-                    *base,
-                    *reader,
-                    f"dataset.path={data / seq}",
-                    "mode=lockstep",
-                    f"tracker={tracker}",
-                ]
-                record(run_case(f"lockstep, {tracker}", ov, ns.frames, False))
-    if not ns.skip_realtime:
-        for seq in sequences:
-            for tracker in trackers:
-                fast = fast_overrides(tracker)
-                variants: list[tuple[str, list[str]]] = [("realtime", [])]
-                if seq == sequences[0]:  # the presets on the first sequence only (time)
-                    variants += [
-                        ("realtime, fast", fast),
-                        ("realtime, fast, features off", [*fast, "features=false"]),
-                    ]
-                for name, extra in variants:
-                    ov = [
-                        *base,
-                        *SEQUENCES[seq],
-                        f"dataset.path={data / seq}",
-                        "mode=realtime",
-                        f"tracker={tracker}",
-                        *extra,
-                    ]
-                    record(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
+    def sequence_overrides(seq: str, stride: int) -> list[str]:
+        return [*base, *SEQUENCES[seq], f"dataset.path={data / seq}", f"dataset.stride={stride}"]
+
+    for stride in strides:
+        if not ns.skip_lockstep:
+            for seq in sequences:
+                for tracker in trackers:
+                    ov = [*sequence_overrides(seq, stride), "mode=lockstep", f"tracker={tracker}"]
+                    name = f"lockstep, {tracker}"
+                    record(run_case(name, ov, ns.frames, False, fidelity=not ns.no_fidelity))
+        if not ns.skip_realtime:
+            for seq in sequences:
+                for tracker in trackers:
+                    fast = fast_overrides(tracker)
+                    variants: list[tuple[str, list[str]]] = [("realtime", [])]
+                    if seq == sequences[0] and not ns.no_fast:  # presets on the first only
+                        variants += [
+                            ("realtime, fast", fast),
+                            ("realtime, fast, features off", [*fast, "features=false"]),
+                        ]
+                    for name, extra in variants:
+                        ov = [
+                            *sequence_overrides(seq, stride),
+                            "mode=realtime",
+                            f"tracker={tracker}",
+                            *extra,
+                        ]
+                        record(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
     info["load_average_after"] = load_average()
     write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
-    if ns.table:
-        update_docs_section("slam", _body(records, info), ns.table)
     return 0
 
 
@@ -411,8 +469,9 @@ def _line(r: dict[str, Any]) -> str:
         )
 
     return (
-        f"{r['case']:<40} {r['sequence']:<16} frames {r['frames']:>4} "
+        f"{r['case']:<40} {r['sequence']:<20} stride {r.get('stride', 1)} frames {r['frames']:>4} "
         f"dropped {r['frames_dropped']:>4} kf {r['keyframes']:>3} "
         f"ATE {f(r['ate_rmse_cm'], '.2f')} cm  track {f(r['tracking_hz'], '.2f')} Hz  "
-        f"map {f(r['mapping_hz'], '.2f')} Hz  wall {r['wall_s']:.0f} s"
+        f"map {f(r['mapping_hz'], '.2f')} Hz  {f(r.get('ms_per_frame'), '.0f')} ms/frame  "
+        f"RSS {f(r.get('peak_rss_mb'), '.0f')} MB  wall {r['wall_s']:.0f} s"
     )

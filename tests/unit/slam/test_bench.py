@@ -1,7 +1,7 @@
 import pytest
 from room_scene import look_pose, room_frame
 
-from ffframework.bench.slam import PingPong, _body
+from ffframework.bench.slam import PingPong, per_frame_curve, peak_rss_mb, reset_peak_rss, table
 
 
 class _Seq:
@@ -31,8 +31,30 @@ def test_pingpong_is_a_continuous_stream():
         PingPong(_Seq(1), 3, 30.0)
 
 
-def test_docs_body_has_the_table_and_the_targets():
-    rec = {"case": "lockstep", "sequence": "s", "frames": 3, "ate_rmse_cm": 2.5, "tracking_hz": 4.0}
+def test_table_has_the_records_and_the_machine():
+    rec = {"case": "lockstep", "sequence": "s", "stride": 2, "frames": 3, "ate_rmse_cm": 2.5}
     info = {"processor": "cpu", "cpu_count": 2, "torch": "2", "device": "cpu", "date": "today"}
-    body = _body([rec], info, "a note")
-    assert "| lockstep | s | 3 |" in body and "<= 3 cm" in body and "a note" in body
+    body = table([rec], info)
+    assert "| lockstep | s | 2 | 3 |" in body and "2 cores" in body
+
+
+def test_per_frame_curve_means_each_part_of_the_run():
+    assert per_frame_curve([0.1] * 5 + [0.3] * 5, parts=2) == [100.0, 300.0]
+    assert per_frame_curve([0.002, 0.004], parts=10) == [2.0, 4.0]
+    assert per_frame_curve([]) == []
+
+
+def test_peak_rss_is_reported_and_reset_per_case():
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("per-case peak memory needs Linux's /proc")
+    reset_peak_rss()
+    before = peak_rss_mb()
+    blob = bytearray(200 * 2**20)  # touched: 200 MiB resident
+    blob[::4096] = b"x" * len(blob[::4096])
+    grown = peak_rss_mb()
+    del blob
+    assert grown >= before + 150
+    if reset_peak_rss():
+        assert peak_rss_mb() < grown - 150
