@@ -326,7 +326,7 @@ def run_fused(
         ``({head name: MethodRun}, the system)`` (the caller may reuse its front-end).
     """
     from ffframework.eval.options import option
-    from ffframework.slam.loop import ProgressBar, load_frame
+    from ffframework.slam.loop import run_lockstep
     from ffframework.slam.system import OnlineSystem
 
     sys_cfg = system_config(cfg, frontend, overrides)
@@ -342,23 +342,26 @@ def run_fused(
     readout = readout_settings(cfg)
     snapshots: dict[str, _MapSnapshot] = {}
     rejected: list[str] = []
-    n = len(dataset)
-    with ProgressBar(n, bool(option(cfg, "progress", False)), description) as bar:
-        for i in range(n):
-            for label, at in snaps.items():
-                if at == i and label not in snapshots:
-                    heads_now = {m: build_head(m, k) for m in heads}
-                    snapshots[label] = _snapshot(system, heads_now, readout)
-            for c in schedule.due(i):
-                try:
-                    system.add_click(c.frame, c.u, c.v, c.cls)
-                except ValueError as exc:
-                    rejected.append(str(exc))
-                    warnings.warn(f"eval: {exc}; click ignored", ClickWarning, stacklevel=2)
-            frame = load_frame(system, dataset, i)  # a bad frame is skipped (or raises)
-            if frame is not None:
-                system.process_frame(frame)
-            bar.update(i + 1, system)
+
+    def before_frame(i: int) -> None:
+        for label, at in snaps.items():
+            if at == i and label not in snapshots:
+                snapshots[label] = _snapshot(system, {m: build_head(m, k) for m in heads}, readout)
+        for c in schedule.due(i):
+            try:
+                system.add_click(c.frame, c.u, c.v, c.cls)
+            except ValueError as exc:
+                rejected.append(str(exc))
+                warnings.warn(f"eval: {exc}; click ignored", ClickWarning, stacklevel=2)
+
+    # a bad frame is skipped by the loop (or raises, by the dataset's policy)
+    run_lockstep(
+        system,
+        dataset,
+        progress=bool(option(cfg, "progress", False)),
+        description=description,
+        before_frame=before_frame,
+    )
     run_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     preds = (

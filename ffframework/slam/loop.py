@@ -32,14 +32,21 @@ import bisect
 import math
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
 
 from ffframework.interfaces import Frame
 
-__all__ = ["run_lockstep", "run_realtime", "ProgressBar", "LatestSlot", "load_frame"]
+__all__ = [
+    "run_lockstep",
+    "run_realtime",
+    "bootstrap_first",
+    "ProgressBar",
+    "LatestSlot",
+    "load_frame",
+]
 
 
 class ProgressBar:
@@ -124,22 +131,48 @@ def _range(dataset: Sequence[Frame], start: int, stop: int | None) -> tuple[int,
     return start, stop
 
 
+#: Called before frame ``i`` is loaded (clicks due, snapshots of the map ...).
+BeforeFrame = Callable[[int], None]
+#: Called after frame ``i`` with the ``items`` of :meth:`OnlineSystem.process_frame`
+#: (None for a skipped frame).
+AfterFrame = Callable[[int, "dict[str, Any] | None"], None]
+
+
 def run_lockstep(
     system: Any,
     dataset: Sequence[Frame],
     start: int = 0,
     stop: int | None = None,
     progress: bool = True,
+    *,
+    description: str = "ffusion run (lockstep)",
+    before_frame: BeforeFrame | None = None,
+    after_frame: AfterFrame | None = None,
 ) -> None:
-    """Process frames ``start .. stop-1`` one by one (see module doc)."""
+    """Process frames ``start .. stop-1`` one by one (see module doc).
+
+    Args:
+        system: The online system.
+        dataset: Frame source.
+        start: First frame.
+        stop: One past the last frame (None: all).
+        progress: Show the progress bar.
+        description: What the progress bar says is running.
+        before_frame: Called with each frame's position before it is loaded (e.g. to
+            give the clicks a user makes at that point of the run).
+        after_frame: Called with the position and the processed frame's items.
+    """
     start, stop = _range(dataset, start, stop)
     system.mode = "lockstep"
     t0 = time.perf_counter()
-    with ProgressBar(stop - start, progress, "ffusion run (lockstep)") as bar:
+    with ProgressBar(stop - start, progress, description) as bar:
         for n, i in enumerate(range(start, stop), 1):
+            if before_frame is not None:
+                before_frame(i)
             frame = load_frame(system, dataset, i)
-            if frame is not None:
-                system.process_frame(frame)
+            items = system.process_frame(frame) if frame is not None else None
+            if after_frame is not None:
+                after_frame(i, items)
             bar.update(n, system)
     system.wall_s += time.perf_counter() - t0
 
@@ -214,6 +247,98 @@ def frame_times(dataset: Any, fps: float | None) -> list[float]:
     return ts
 
 
+def bootstrap_first(system: Any, dataset: Sequence[Frame], start: int, stop: int) -> int:
+    """Start the map on the first usable frame of ``start .. stop-1`` (before any clock runs).
+
+    Returns:
+        The position after the bootstrapped frame (``stop`` when no frame could start it).
+    """
+    first = start
+    while system.state.num_keyframes == 0 and first < stop:
+        frame = load_frame(system, dataset, first)
+        first += 1
+        if frame is None:
+            continue
+        frame = system.prepare(frame)
+        if system.can_bootstrap(frame):
+            tr = system.bootstrap(frame)
+            system.emit(frame.index, system.frame_items(frame, tr, True, {}))
+    return first
+
+
+class _Realtime:
+    """The three threads of one realtime replay (module doc) and what they share."""
+
+    def __init__(
+        self, system: Any, dataset: Sequence[Frame], first: int, arrivals: list[float]
+    ) -> None:
+        self.system, self.dataset, self.first, self.arrivals = system, dataset, first, arrivals
+        self.slot, self.inbox = LatestSlot(), LatestSlot()
+        self.stop_event = threading.Event()
+        self.tracking_done = threading.Event()
+        self.errors: list[BaseException] = []
+        self.clock0 = time.perf_counter()
+
+    def sensor(self) -> None:
+        """Load each frame when it arrives into the one-frame slot; count what is dropped."""
+        st, arrivals = self.system.state, self.arrivals
+        try:
+            k = 0  # position in arrivals
+            while k < len(arrivals) and not self.stop_event.is_set():
+                now = time.perf_counter() - self.clock0
+                newest = bisect.bisect_right(arrivals, now) - 1
+                if newest < k:
+                    self.stop_event.wait(min(arrivals[k] - now, 0.05))
+                    continue
+                if newest > k:  # the loader itself fell behind: those frames never reached us
+                    st.count("frames_dropped", newest - k)
+                    k = newest
+                item = load_frame(self.system, self.dataset, self.first + k)
+                if item is not None and self.slot.put(item):
+                    st.count("frames_dropped")
+                k += 1
+        except BaseException as exc:  # noqa: BLE001 - re-raised by the caller
+            self.errors.append(exc)
+        finally:
+            self.slot.close()
+
+    def mapping(self, threads: int) -> None:
+        """Mapping rounds back to back on the newest tracked frame, until tracking is done."""
+        system = self.system
+        torch.set_num_threads(max(1, int(threads)))
+        try:
+            while not self.stop_event.is_set():
+                item = self.inbox.take_nowait()
+                if item is None and self.tracking_done.is_set():
+                    system.fill_keyframe_features()
+                    break
+                if system.lost:  # no mapping on unknown poses
+                    self.stop_event.wait(0.02)
+                    continue
+                current = system.current_window_frame(*item) if item is not None else None
+                system.map_round(current)
+        except BaseException as exc:  # noqa: BLE001
+            self.errors.append(exc)
+            self.stop_event.set()
+
+    def tracking(self, bar: ProgressBar, start: int, stop: int) -> None:
+        """Track the newest frame, keyframe it or hand it to the mapper (the caller's thread)."""
+        system = self.system
+        while not self.stop_event.is_set():
+            frame = self.slot.take(timeout=0.5)
+            if frame is None:
+                if self.slot.closed:
+                    break
+                continue
+            frame = system.prepare(frame)
+            tr, added = system.track(frame)
+            if not tr.diverged and not added:
+                self.inbox.put((frame, tr.pose))
+            system.emit(frame.index, system.frame_items(frame, tr, added, {}))
+            bar.update(frame.index - start + 1, system)
+        bar.update(stop - start, system)
+
+
 def run_realtime(
     system: Any,
     dataset: Sequence[Frame],
@@ -246,100 +371,35 @@ def run_realtime(
         return
     times = frame_times(dataset, fps)
     system.mode = "realtime"
-    st = system.state
-    first = start
     t_wall0 = time.perf_counter()
-    while st.num_keyframes == 0 and first < stop:  # the first usable frame starts the map
-        frame = load_frame(system, dataset, first)
-        first += 1
-        if frame is None:
-            continue
-        frame = system.prepare(frame)
-        if system.can_bootstrap(frame):
-            tr = system.bootstrap(frame)
-            system.emit(frame.index, system.frame_items(frame, tr, True, {}))
+    first = bootstrap_first(system, dataset, start, stop)
     if first >= stop:
         system.wall_s += time.perf_counter() - t_wall0
         return
     t_base = times[first - 1] if first > start else times[first]
-    arrivals = [(times[i] - t_base) / speed for i in range(first, stop)]
-
-    slot, inbox = LatestSlot(), LatestSlot()
-    stop_event = threading.Event()
-    tracking_done = threading.Event()
-    errors: list[BaseException] = []
-    clock0 = time.perf_counter()
-
-    def sensor() -> None:
-        try:
-            k = 0  # position in arrivals
-            while k < len(arrivals) and not stop_event.is_set():
-                now = time.perf_counter() - clock0
-                newest = bisect.bisect_right(arrivals, now) - 1
-                if newest < k:
-                    stop_event.wait(min(arrivals[k] - now, 0.05))
-                    continue
-                if newest > k:  # the loader itself fell behind: those frames never reached us
-                    st.count("frames_dropped", newest - k)
-                    k = newest
-                item = load_frame(system, dataset, first + k)
-                if item is not None and slot.put(item):
-                    st.count("frames_dropped")
-                k += 1
-        except BaseException as exc:  # noqa: BLE001 - re-raised by the caller
-            errors.append(exc)
-        finally:
-            slot.close()
-
-    def mapping() -> None:
-        torch.set_num_threads(max(1, int(mapping_threads)))
-        try:
-            while not stop_event.is_set():
-                item = inbox.take_nowait()
-                if item is None and tracking_done.is_set():
-                    system.fill_keyframe_features()
-                    break
-                if system.lost:  # no mapping on unknown poses
-                    stop_event.wait(0.02)
-                    continue
-                current = system.current_window_frame(*item) if item is not None else None
-                system.map_round(current)
-        except BaseException as exc:  # noqa: BLE001
-            errors.append(exc)
-            stop_event.set()
-
+    run = _Realtime(
+        system, dataset, first, [(times[i] - t_base) / speed for i in range(first, stop)]
+    )
     threads_before = torch.get_num_threads()
-    sensor_t = threading.Thread(target=sensor, name="ffusion-sensor", daemon=True)
-    mapper_t = threading.Thread(target=mapping, name="ffusion-mapping", daemon=True)
+    sensor_t = threading.Thread(target=run.sensor, name="ffusion-sensor", daemon=True)
+    mapper_t = threading.Thread(
+        target=run.mapping, args=(mapping_threads,), name="ffusion-mapping", daemon=True
+    )
     sensor_t.start()
     mapper_t.start()
     torch.set_num_threads(max(1, int(tracking_threads)))
-    done = first - start
     try:
         with ProgressBar(stop - start, progress, "ffusion run (realtime)") as bar:
-            while not stop_event.is_set():
-                frame = slot.take(timeout=0.5)
-                if frame is None:
-                    if slot.closed:
-                        break
-                    continue
-                frame = system.prepare(frame)
-                tr, added = system.track(frame)
-                if not tr.diverged and not added:
-                    inbox.put((frame, tr.pose))
-                system.emit(frame.index, system.frame_items(frame, tr, added, {}))
-                done = frame.index - start + 1
-                bar.update(done, system)
-            bar.update(stop - start, system)
+            run.tracking(bar, start, stop)
     except BaseException:
-        stop_event.set()
+        run.stop_event.set()
         raise
     finally:
-        tracking_done.set()
+        run.tracking_done.set()
         mapper_t.join()
-        stop_event.set()
+        run.stop_event.set()
         sensor_t.join()
         torch.set_num_threads(threads_before)
         system.wall_s += time.perf_counter() - t_wall0
-    if errors:
-        raise errors[0]
+    if run.errors:
+        raise run.errors[0]

@@ -2,9 +2,11 @@
 
 While the system is lost it tracks each frame from the last good pose and from the
 poses of the keyframes nearest it. Trackers take their initial pose from
-``state.recent_good_poses()`` / ``state.last_good_pose``; :class:`PriorView` answers
-both with one given prior, so this works for every tracker that follows that contract,
-and the tracker's own acceptance tests decide which poses are accepted.
+``state.recent_good_poses()`` / ``state.last_good_pose`` and a frame-to-keyframe
+tracker its reference from ``state.latest_keyframe()``; :class:`PriorView` answers all
+three from one given prior (the prior's own keyframe is the reference when the prior
+is a keyframe), so this works for every tracker that follows that contract, and the
+tracker's own acceptance tests decide which poses are accepted.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from torch import Tensor
 
 from ffframework import geometry
 from ffframework.interfaces import Frame, TrackResult
-from ffframework.slam.state import SlamState
+from ffframework.slam.state import Keyframe, SlamState
 
 __all__ = ["PriorView", "pose_distance", "relocalisation_priors", "relocalise"]
 
@@ -28,8 +30,12 @@ Prior = tuple[int, float, Tensor]
 class PriorView:
     """The SLAM state as a tracker sees it, with one given pose as its only prior.
 
-    Answers ``last_good_pose`` and ``recent_good_poses`` with ``prior`` and passes
-    everything else to the real state.
+    Answers ``last_good_pose`` and ``recent_good_poses`` with ``prior``, and
+    ``latest_keyframe`` with the keyframe of the prior's frame (the newest keyframe when
+    the prior is not a keyframe, e.g. the last good pose); everything else goes to the
+    real state. Without the keyframe, a frame-to-keyframe tracker would compare the
+    frame with the newest keyframe from every prior: a prior far from it could then
+    never be confirmed.
 
     Args:
         state: The real SLAM state.
@@ -52,6 +58,11 @@ class PriorView:
         """The prior alone (so a constant-velocity prediction is the prior itself)."""
         del n
         return [(self._prior[0], self._prior[1], self._prior[2].clone())]
+
+    def latest_keyframe(self) -> Keyframe | None:
+        """The prior's keyframe, else the newest keyframe (None without any)."""
+        own = self._state.keyframe_of_frame(int(self._prior[0]))
+        return own if own is not None else self._state.latest_keyframe()
 
 
 def pose_distance(a: Tensor, b: Tensor) -> float:

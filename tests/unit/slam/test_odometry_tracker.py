@@ -359,3 +359,28 @@ def test_the_bench_fast_preset_composes_with_every_tracker(tracker):
     cfg = _compose([*CPU_OVERRIDES, f"tracker={tracker}", *fast_overrides(tracker)])
     assert cfg.scene.hidden_dim == 64
     assert registry.build("tracker", cfg.tracker) is not None
+
+
+def test_relocalising_from_a_keyframe_tracks_against_that_keyframe(office):
+    # keyframes of frames 0 and 9; the frame (1) lies next to keyframe 0, and
+    # relocalisation from keyframe 0's pose must compare it with keyframe 0's images,
+    # not with the newest keyframe's (9) as a plain frame-to-keyframe step does
+    from ffframework.slam.relocalise import PriorView, relocalise
+
+    st = _state(office)
+    f9 = office[9]
+    st.add_keyframe(f9, f9.pose_gt.to(torch.float32), None)
+    kf0 = st.keyframe_of_frame(0)
+    tracker = _odometry(reference="keyframe")
+    prior0 = (0, office[0].timestamp, kf0.pose())
+    tracker.track(office[1], PriorView(st, prior0))
+    want = tracker._reduce(kf0.rgb, kf0.depth, kf0.intrinsics, tracker.factor(kf0.hw[1]))[1]
+    assert torch.equal(tracker.last_reference["depth"], want)
+    # a prior that is not a keyframe (the last good pose) keeps the newest keyframe
+    tracker.track(office[1], PriorView(st, (5, office[5].timestamp, office[5].pose_gt.float())))
+    kf9 = st.keyframe_of_frame(9)
+    want9 = tracker._reduce(kf9.rgb, kf9.depth, kf9.intrinsics, tracker.factor(kf9.hw[1]))[1]
+    assert torch.equal(tracker.last_reference["depth"], want9)
+    res = relocalise(tracker, st, office[1], [prior0])
+    assert not res.diverged, res.message
+    assert _point_error(office[1], res.pose) < _point_error(office[1], office[0].pose_gt)
