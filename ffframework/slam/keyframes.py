@@ -19,12 +19,12 @@ to their latest mapping loss.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import torch
 
 from ffframework.interfaces import Frame, KeyframePolicy, TrackResult
 from ffframework.slam.specs import ImapKeyframeConfig
+from ffframework.slam.state import SlamState
 
 #: The defaults of :class:`ImapKeyframePolicy`: its config's (``keyframe=imap``).
 _IMAP = ImapKeyframeConfig()
@@ -62,7 +62,7 @@ class CappedKeyframePolicy(KeyframePolicy):
         self.max_memory_bytes = float(max_memory_mb) * 2**20
         self.selection = selection
 
-    def select(self, state: Any, n: int) -> list[int]:
+    def select(self, state: SlamState, n: int) -> list[int]:
         """The newest keyframe plus up to ``n - 1`` others (see module doc)."""
         kfs = state.keyframe_list()
         if not kfs or n <= 0:
@@ -82,7 +82,7 @@ class CappedKeyframePolicy(KeyframePolicy):
         pick = torch.multinomial(weights, m, replacement=False, generator=gen)
         return chosen + [rest[int(i)].id for i in pick]
 
-    def to_evict(self, state: Any) -> list[int]:
+    def to_evict(self, state: SlamState) -> list[int]:
         """Keyframes to drop so that both caps hold.
 
         Never the first (fixed, it anchors the map) or the newest keyframe, nor one that
@@ -105,7 +105,7 @@ class CappedKeyframePolicy(KeyframePolicy):
             total -= k.nbytes
         return out
 
-    def _can_add(self, frame: Frame, track_result: TrackResult, state: Any) -> bool | None:
+    def _can_add(self, frame: Frame, track_result: TrackResult, state: SlamState) -> bool | None:
         """Common checks: True (first frame), False (diverged), None (policy decides)."""
         if track_result.diverged:
             return False
@@ -159,7 +159,7 @@ class ImapKeyframePolicy(CappedKeyframePolicy):
             raise ValueError(f"imap keyframes: max_interval must be >= 0, got {max_interval}")
         self.max_interval = int(max_interval)
 
-    def should_add(self, frame: Frame, track_result: TrackResult, state: Any) -> bool:
+    def should_add(self, frame: Frame, track_result: TrackResult, state: SlamState) -> bool:
         """True when too few pixels are explained by the map (and the frame tracked well)."""
         decided = self._can_add(frame, track_result, state)
         if decided is not None:
@@ -210,7 +210,7 @@ class EveryNKeyframePolicy(CappedKeyframePolicy):
             raise ValueError(f"every_n keyframes: n must be at least 1, got {n}")
         self.n = int(n)
 
-    def should_add(self, frame: Frame, track_result: TrackResult, state: Any) -> bool:
+    def should_add(self, frame: Frame, track_result: TrackResult, state: SlamState) -> bool:
         """True every ``n`` frames after the newest keyframe."""
         decided = self._can_add(frame, track_result, state)
         if decided is not None:

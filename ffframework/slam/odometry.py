@@ -48,6 +48,7 @@ from torch import Tensor
 
 from ffframework import geometry
 from ffframework.interfaces import Frame, Intrinsics, TrackResult
+from ffframework.slam.state import TrackingState
 from ffframework.slam.tracker import FrozenMapTracker, ImapTracker
 
 __all__ = [
@@ -356,7 +357,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         return downscale_rgbd(rgb, depth, intr, factor, self.depth_diff * factor)
 
     def _model_view(
-        self, state: Any, pose: Tensor, intr: Intrinsics, hint: Tensor
+        self, state: TrackingState, pose: Tensor, intr: Intrinsics, hint: Tensor
     ) -> tuple[Tensor, Tensor] | str:
         """``(rgb (h, w, 3), depth (h, w))`` of the map at ``pose``, or why there is none.
 
@@ -397,7 +398,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
 
     # ------------------------------------------------------------------ tracking
 
-    def track(self, frame: Frame, state: Any) -> TrackResult:
+    def track(self, frame: Frame, state: TrackingState) -> TrackResult:
         """Estimate the pose of ``frame`` by RGB-D odometry (see module doc)."""
         import open3d as o3d
 
@@ -526,13 +527,13 @@ class HybridTracker(ImapTracker):
         #: The odometry stage's result of the last call.
         self.last_odometry: TrackResult | None = None
 
-    def predict(self, frame: Frame, state: Any) -> Tensor:
+    def predict(self, frame: Frame, state: TrackingState) -> Tensor:
         """The odometry pose while :meth:`track` runs, else the constant-velocity prediction."""
         if self._start is not None:
             return self._start.clone()
         return super().predict(frame, state)
 
-    def track(self, frame: Frame, state: Any) -> TrackResult:
+    def track(self, frame: Frame, state: TrackingState) -> TrackResult:
         """Odometry, then iMAP refinement from its pose (see class doc)."""
         odo = self.odometry.track(frame, state)
         self.last_odometry = odo

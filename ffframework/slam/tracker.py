@@ -32,6 +32,7 @@ from torch import Tensor
 from ffframework import geometry
 from ffframework.interfaces import Frame, Tracker, TrackResult
 from ffframework.slam.measure import pixel_centres, render_pixels, sample_valid_pixels
+from ffframework.slam.state import TrackingState, with_sample_counts
 
 __all__ = ["ImapTracker", "constant_velocity_prediction"]
 
@@ -62,7 +63,10 @@ class FrozenMapTracker(Tracker):
     """Shared by the trackers that read a frozen copy of the map and start from a prediction.
 
     Subclasses set ``constant_velocity``, ``n_coarse`` and ``n_fine`` (None keeps the
-    renderer's sample counts) and name themselves in :attr:`label` for error messages.
+    renderer's sample counts; others are set on the tracker's own renderer copy through
+    :func:`~ffframework.slam.state.with_sample_counts`, an error for a renderer that does
+    not declare them) and name themselves in :attr:`label` for error messages. They read
+    the state through :class:`~ffframework.slam.state.TrackingState` only.
     """
 
     label = "tracker"
@@ -74,18 +78,15 @@ class FrozenMapTracker(Tracker):
     _snapshot: tuple[Any, Any] | None = None
     _version: int = -1
 
-    def _frozen_map(self, state: Any) -> tuple[Any, Any]:
+    def _frozen_map(self, state: TrackingState) -> tuple[Any, Any]:
         """Scene and renderer copied from ``state``, refreshed when the map changed."""
         if self._snapshot is None or self._version != state.map_version:
             scene, renderer, version = state.snapshot_map(into=self._snapshot)
-            for name in ("n_coarse", "n_fine"):
-                value = getattr(self, name)
-                if value is not None and hasattr(renderer, name):
-                    setattr(renderer, name, int(value))
+            with_sample_counts(renderer, self.n_coarse, self.n_fine)
             self._snapshot, self._version = (scene, renderer), version
         return self._snapshot
 
-    def predict(self, frame: Frame, state: Any) -> Tensor:
+    def predict(self, frame: Frame, state: TrackingState) -> Tensor:
         """The initial pose of ``frame`` (constant velocity, or the previous pose)."""
         recent = state.recent_good_poses(2 if self.constant_velocity else 1)
         if not recent:
@@ -186,7 +187,7 @@ class ImapTracker(FrozenMapTracker):
 
     # ------------------------------------------------------------------ tracking
 
-    def track(self, frame: Frame, state: Any) -> TrackResult:
+    def track(self, frame: Frame, state: TrackingState) -> TrackResult:
         """Estimate the pose of ``frame`` against the frozen map (see module doc)."""
         dev = state.device
         init = self.predict(frame, state).to(dev)
