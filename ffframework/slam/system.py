@@ -120,6 +120,8 @@ class OnlineSystem:
         self.map_every = int(config_value(cfg, "map_every", D.map_every))
         if self.map_every < 1:
             raise ValueError(f"map_every must be >= 1, got {self.map_every}")
+        #: Frame index of the newest lockstep mapping round (the bootstrap counts).
+        self._last_round_frame: int | None = None
         #: Non-keyframe current frames get front-end features every n-th frame index.
         self.features_every = int(config_value(cfg, "features_every", D.features_every))
         if self.features_every < 1:
@@ -333,6 +335,7 @@ class OnlineSystem:
         self._apply_clicks(frame)
         t0 = time.perf_counter()
         stats = self.mapper.bootstrap()
+        self._last_round_frame = frame.index
         self.timings["bootstrap"].append(time.perf_counter() - t0)
         self.last_loss = stats.get("loss", math.nan)
         return TrackResult(pose.clone(), self.last_loss, 0)
@@ -456,10 +459,23 @@ class OnlineSystem:
         )
         return False
 
+    def mapping_due(self, frame: Frame) -> bool:
+        """Lockstep: True when ``frame`` gets a mapping round (every ``map_every``-th frame).
+
+        Mapping runs at its own rate, one round per ``map_every`` frames since the last
+        round, whatever the frame: a new keyframe waits for the next round (it is the
+        newest keyframe, which every window contains), so keyframes do not add rounds and
+        the cost per frame stays constant. ``map_every=1``: a round after every frame.
+        """
+        last = self._last_round_frame
+        return last is None or frame.index - last >= self.map_every
+
     def process_frame(self, frame: Frame) -> dict[str, Any] | None:
-        """Lockstep: bootstrap or track, keyframe decision, one mapping round; then hooks.
+        """Lockstep: bootstrap or track, keyframe decision, a mapping round when due; then hooks.
 
         While :attr:`lost` nothing is mapped. A first frame without valid depth is skipped.
+        A round is due every ``map_every`` frames (:meth:`mapping_due`); the front-end runs
+        on the keyframes and on the current frames of those rounds (``features_every``).
 
         Returns:
             The ``items`` dict given to hooks and visualisers (None for a skipped frame).
@@ -474,14 +490,13 @@ class OnlineSystem:
             added = True
         else:
             tr, added = self.track(frame)
-            if self.lost:
-                pass  # mapping stops while lost: a map built on unknown poses would be corrupt
-            elif tr.diverged:
-                stats = self.map_round(None)
-            elif added:
-                stats = self.map_round(None)
-            elif frame.index % self.map_every == 0:
-                stats = self.map_round(self.current_window_frame(frame, tr.pose))
+            # mapping stops while lost: a map built on unknown poses would be corrupt
+            if not self.lost and self.mapping_due(frame):
+                self._last_round_frame = frame.index
+                current = None
+                if not (tr.diverged or added):  # a new keyframe is the window's newest anyway
+                    current = self.current_window_frame(frame, tr.pose)
+                stats = self.map_round(current)
         self.timings["frame"].append(time.perf_counter() - t0)
         items = self.frame_items(frame, tr, added, stats)
         self.emit(frame.index, items)

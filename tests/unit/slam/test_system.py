@@ -214,3 +214,30 @@ def test_imap_keyframes_are_added_when_the_camera_sees_new_regions():
 
     assert not decide(look_pose(0.02, 0.0, 0.02), 5)  # the same region
     assert decide(look_pose(0.0, 0.0, 0.5, yaw_deg=150), 6)  # the walls behind were never seen
+
+
+def test_lockstep_maps_at_its_own_rate_and_keyframes_add_no_rounds():
+    # keyframes every 3 frames (every_n), a mapping round every 4th frame: the rounds
+    # stay at 4-frame spacing, keyframes in between wait for the next one, and the
+    # front-end runs on keyframes and on the current frames of the rounds only
+    from room_scene import look_pose, room_frame, small_cfg
+
+    from ffframework.slam.loop import run_lockstep
+
+    s = OnlineSystem(small_cfg(map_every=4))
+    rounds, keyframes = [], []
+
+    def after(i, items):
+        if items["mapping"]:
+            rounds.append(i)
+        if items["is_keyframe"]:
+            keyframes.append(i)
+
+    frames = [room_frame(i, look_pose(0.01 * i, 0, 0.005 * i)) for i in range(13)]
+    run_lockstep(s, frames, progress=False, after_frame=after)
+    assert rounds == [4, 8, 12]
+    assert keyframes[:3] == [0, 3, 6] and 3 not in rounds and 6 not in rounds
+    m = s.metrics()
+    assert m["mapping_rounds"] == 3
+    # keyframes (each once) + the current frames of the rounds that are not keyframes
+    assert len(s.timings["features"]) == len(keyframes) + len(set(rounds) - set(keyframes))
