@@ -267,6 +267,11 @@ class RgbdOdometryTracker(FrozenMapTracker):
         lost_after: Consecutive failures after which the online system is lost (read by
             the system, the same for every tracker; stored here only).
         relocalise_keyframes: Keyframes the system tries per frame while lost (idem).
+        restart: When tracking from the constant-velocity prediction fails, track again
+            from the previous pose (a sudden stop or turn) before giving up.
+        coarse_depth_diff: When > 0, a first solve on half-size images admits
+            correspondences up to this many metres apart (a wide gate for steps of
+            10+ cm), and the main solve starts from its result; 0 = off.
     """
 
     label = "rgbd_odometry tracker"
@@ -290,6 +295,8 @@ class RgbdOdometryTracker(FrozenMapTracker):
         chunk: int = 8192,
         lost_after: int = 3,
         relocalise_keyframes: int = 3,
+        restart: bool = False,
+        coarse_depth_diff: float = 0.0,
     ) -> None:
         name = "rgbd_odometry tracker"
         if reference not in REFERENCES:
@@ -315,6 +322,10 @@ class RgbdOdometryTracker(FrozenMapTracker):
             raise ValueError(f"{name}: min_fitness must lie in [0, 1), got {min_fitness}")
         if chunk < 1:
             raise ValueError(f"{name}: chunk must be >= 1, got {chunk}")
+        if not coarse_depth_diff >= 0:
+            raise ValueError(
+                f"{name}: coarse_depth_diff must be >= 0 (0 = off), got {coarse_depth_diff}"
+            )
         self.reference = reference
         self.pyramid_iterations = iters
         self.width = int(width)
@@ -332,6 +343,8 @@ class RgbdOdometryTracker(FrozenMapTracker):
         self.chunk = int(chunk)
         self.lost_after = int(lost_after)
         self.relocalise_keyframes = int(relocalise_keyframes)
+        self.restart = bool(restart)
+        self.coarse_depth_diff = float(coarse_depth_diff)
         self._snapshot: tuple[Any, Any] | None = None
         self._version = -1
         #: What the last call rendered or used as its reference (for inspection and tests).
@@ -400,14 +413,10 @@ class RgbdOdometryTracker(FrozenMapTracker):
 
     def track(self, frame: Frame, state: TrackingState) -> TrackResult:
         """Estimate the pose of ``frame`` by RGB-D odometry (see module doc)."""
-        import open3d as o3d
-
-        odo = o3d.t.pipelines.odometry
         dev = state.device
         init = self.predict(frame, state).to(dev, torch.float32)
         fallback = state.last_good_pose
         fallback = (fallback if fallback is not None else init).to(dev)
-        n_iter = sum(self.pyramid_iterations)
 
         def fail(msg: str, loss: float = math.nan, it: int = 0) -> TrackResult:
             return TrackResult(
@@ -445,15 +454,41 @@ class RgbdOdometryTracker(FrozenMapTracker):
                 f"the {self.reference} view has only {n_ref} pixels with depth "
                 f"(need {self.min_valid_pixels})"
             )
-        # Open3D: source = current frame, target = reference, T maps source-camera points
-        # into the target camera, i.e. T = T_ref^-1 @ T_cur
-        # both ends are made rigid first: Open3D keeps the start's non-rigidity, and a
-        # non-rigid reference pose is inverted wrongly by transposition (nearest_rigid)
-        ref_pose = nearest_rigid(ref_pose)
-        start = geometry.invert_pose(ref_pose) @ nearest_rigid(init)
         depth_max = self.depth_max if self.depth_max is not None else float(state.far)
-        levels = self.levels(int(depth.shape[1]))
-        n_iter = sum(levels)
+        images = (rgb, depth, ref_rgb, ref_depth, intr, depth_max)
+        # Open3D's start (and result) maps current-camera points into the reference
+        # camera: T_ref^-1 @ T_cur; both ends are made rigid first (nearest_rigid)
+        ref_pose = nearest_rigid(ref_pose)
+        starts = [init]
+        if self.restart and self.constant_velocity:
+            previous = state.recent_good_poses(1)
+            if previous:  # a sudden stop or turn: constant velocity overshoots
+                starts.append(previous[-1][2].to(dev, torch.float32))
+        failures = []
+        for k, guess in enumerate(starts):
+            res = self._track_from(guess, ref_pose, images, fallback)
+            if not res.diverged:
+                if k > 0:
+                    res.message = f"from the previous pose ({failures[0]} from the prediction)"
+                return res
+            failures.append(res.message)
+        out = fail(failures[0], it=sum(self.levels(int(depth.shape[1]))))
+        if len(failures) > 1:
+            out.message = f"{failures[0]}; from the previous pose: {failures[1]}"
+        return out
+
+    def _solve(
+        self, images: tuple[Any, ...], start: Tensor, levels: list[int], depth_diff: float
+    ) -> tuple[Tensor, float, float] | str:
+        """Open3D's multi-scale odometry: ``(rel (4, 4) float64, rmse, fitness)`` or why not.
+
+        Open3D: source = current frame, target = reference, ``rel`` maps source-camera
+        points into the target camera (``T_ref^-1 @ T_cur``); ``start`` likewise.
+        """
+        import open3d as o3d
+
+        odo = o3d.t.pipelines.odometry
+        rgb, depth, ref_rgb, ref_depth, intr, depth_max = images
         try:
             result = odo.rgbd_odometry_multi_scale(
                 _open3d_rgbd(rgb, depth),
@@ -465,15 +500,55 @@ class RgbdOdometryTracker(FrozenMapTracker):
                 criteria_list=[odo.OdometryConvergenceCriteria(i) for i in levels],
                 method=odo.Method.Hybrid,
                 params=odo.OdometryLossParams(
-                    self.depth_diff, self.depth_huber_delta, self.intensity_huber_delta
+                    depth_diff, self.depth_huber_delta, self.intensity_huber_delta
                 ),
             )
         except RuntimeError as exc:  # Open3D raises when too few pixels correspond
-            return fail(f"odometry failed: {_open3d_message(exc)}", it=n_iter)
-        rel = torch.from_numpy(result.transformation.numpy()).to(dev, torch.float64)
+            return f"odometry failed: {_open3d_message(exc)}"
+        rel = torch.from_numpy(result.transformation.numpy()).to(start.device, torch.float64)
         rmse, fitness = float(result.inlier_rmse), float(result.fitness)
         if not bool(torch.isfinite(rel).all()) or not math.isfinite(rmse):
-            return fail("non-finite odometry result", rmse, n_iter)
+            return "non-finite odometry result"
+        return rel, rmse, fitness
+
+    def _coarse_start(self, images: tuple[Any, ...], start: Tensor) -> Tensor:
+        """``start`` refined on half-size images with a wide correspondence gate.
+
+        A step of 10+ cm leaves most points further than ``depth_diff`` from their
+        correspondences at the start, and Open3D drops them as outliers; this stage
+        admits ``coarse_depth_diff`` first, then the main solve tightens the gate. A
+        failed coarse stage keeps ``start``.
+        """
+        rgb, depth, ref_rgb, ref_depth, intr, depth_max = images
+        gate = self.coarse_depth_diff
+        small = downscale_rgbd(rgb, depth, intr, 2, gate)
+        ref_small = downscale_rgbd(ref_rgb, ref_depth, intr, 2, gate)
+        coarse = (small[0], small[1], ref_small[0], ref_small[1], small[2], depth_max)
+        levels = self.levels(int(small[1].shape[1]))
+        solved = self._solve(coarse, start, levels, gate)
+        if isinstance(solved, str) or solved[2] < self.min_fitness:
+            return start
+        return solved[0]
+
+    def _track_from(
+        self, init: Tensor, ref_pose: Tensor, images: tuple[Any, ...], fallback: Tensor
+    ) -> TrackResult:
+        """Odometry from the initial pose ``init``, with the acceptance tests of the module doc."""
+        levels = self.levels(int(images[1].shape[1]))
+        n_iter = sum(levels)
+
+        def fail(msg: str, loss: float = math.nan) -> TrackResult:
+            return TrackResult(
+                fallback.clone(), loss, n_iter, diverged=True, message=msg, good_fraction=None
+            )
+
+        start = geometry.invert_pose(ref_pose) @ nearest_rigid(init)
+        if self.coarse_depth_diff > 0:
+            start = self._coarse_start(images, start)
+        solved = self._solve(images, start, levels, self.depth_diff)
+        if isinstance(solved, str):
+            return fail(solved)
+        rel, rmse, fitness = solved
         # a rigid pose out, so the next frames and keyframes start from one
         pose = nearest_rigid(ref_pose @ rel).to(torch.float32)
         if fitness < self.min_fitness:
@@ -481,11 +556,10 @@ class RgbdOdometryTracker(FrozenMapTracker):
                 f"odometry lost: {fitness:.3f} of the pixels are inliers "
                 f"(min_fitness {self.min_fitness})",
                 rmse,
-                n_iter,
             )
         jump = self.implausible_jump(init, pose)
         if jump is not None:
-            return fail(jump, rmse, n_iter)
+            return fail(jump, rmse)
         return TrackResult(pose, rmse, n_iter, good_fraction=None)
 
 

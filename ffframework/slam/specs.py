@@ -115,6 +115,10 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
         intensity_huber_delta: Huber threshold of the intensity residual (intensity in [0, 1]).
         min_fitness: A smaller share of inlier pixels is a tracking failure (lost).
         chunk: Rays per renderer call when rendering the model view.
+        restart: When tracking from the constant-velocity prediction fails, track again
+            from the previous pose before the frame counts as a failure.
+        coarse_depth_diff: When > 0, a first solve on half-size images with this wider
+            correspondence gate (metres), for steps of 10+ cm; 0 = off.
     """
 
     _target_: str = "ffframework.slam.odometry.RgbdOdometryTracker"
@@ -127,6 +131,8 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
     intensity_huber_delta: float = 0.1
     min_fitness: float = 0.05
     chunk: int = 8192
+    restart: bool = False
+    coarse_depth_diff: float = 0.0
 
 
 @dataclass
