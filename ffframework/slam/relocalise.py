@@ -76,7 +76,7 @@ def relocalisation_priors(state: SlamState, n_keyframes: int) -> list[Prior]:
 
     Args:
         state: The SLAM state.
-        n_keyframes: How many keyframes (nearest the last good pose) to add.
+        n_keyframes: How many keyframes (nearest the last good pose) to add; -1: all of them.
 
     Returns:
         ``(frame, time, (4, 4) pose)`` of the last good pose and of the ``n_keyframes``
@@ -88,7 +88,7 @@ def relocalisation_priors(state: SlamState, n_keyframes: int) -> list[Prior]:
     anchor = recent[-1][2]
     kfs = [kf for kf in state.keyframe_list() if kf.frame_index != recent[-1][0]]
     kfs.sort(key=lambda kf: pose_distance(anchor, kf.pose().cpu()))
-    picked = kfs[:n_keyframes]
+    picked = kfs if n_keyframes < 0 else kfs[:n_keyframes]
     return [*recent, *((kf.frame_index, kf.timestamp, kf.pose().cpu()) for kf in picked)]
 
 

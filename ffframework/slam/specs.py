@@ -20,7 +20,8 @@ class TrackerConfig:
     Attributes:
         lost_after: Consecutive tracking failures after which the system is lost (>= 1).
         relocalise_keyframes: Keyframes (nearest the last good pose) tried per frame
-            while lost, besides the last good pose itself.
+            while lost, besides the last good pose itself; each is tracked against its
+            own images by a frame-to-keyframe tracker. -1: every keyframe.
     """
 
     lost_after: int = 3

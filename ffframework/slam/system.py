@@ -132,9 +132,10 @@ class OnlineSystem:
         self.relocalise_keyframes = int(
             config_value(cfg, "tracker.relocalise_keyframes", TRACKER_DEFAULTS.relocalise_keyframes)
         )
-        if self.lost_after < 1 or self.relocalise_keyframes < 0:
+        if self.lost_after < 1 or self.relocalise_keyframes < -1:
             raise ValueError(
-                "tracker.lost_after must be >= 1 and tracker.relocalise_keyframes >= 0, got "
+                "tracker.lost_after must be >= 1 and tracker.relocalise_keyframes >= 0 "
+                "(-1: every keyframe), got "
                 f"{self.lost_after} and {self.relocalise_keyframes}"
             )
         #: True while tracking is lost: no mapping, relocalisation against the keyframes.

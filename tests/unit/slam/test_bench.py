@@ -1,7 +1,7 @@
 import pytest
 from room_scene import look_pose, room_frame
 
-from ffframework.bench.slam import PingPong, per_frame_curve, peak_rss_mb, reset_peak_rss, table
+from ffframework.bench.slam import PingPong, peak_rss_mb, per_frame_curve, reset_peak_rss, table
 
 
 class _Seq:

@@ -318,6 +318,7 @@ def test_nearest_rigid_projects_onto_rotations():
         ({"width": -1}, "width"),
         ({"depth_diff": 0}, "depth_diff"),
         ({"min_fitness": 1.5}, "min_fitness"),
+        ({"coarse_depth_diff": -0.1}, "coarse_depth_diff"),
     ],
 )
 def test_bad_settings(kw, msg):
@@ -384,3 +385,32 @@ def test_relocalising_from_a_keyframe_tracks_against_that_keyframe(office):
     res = relocalise(tracker, st, office[1], [prior0])
     assert not res.diverged, res.message
     assert _point_error(office[1], res.pose) < _point_error(office[1], office[0].pose_gt)
+
+
+def test_restart_from_the_previous_pose_when_the_prediction_fails(office):
+    # the two previous poses say the camera moved 1 m in one frame, so the constant
+    # velocity prediction lies 1 m off; the frame itself is next to the previous pose
+    st = _state(office)
+    pose0 = office[0].pose_gt.to(torch.float32)
+    away = pose0.clone()
+    away[:3, 3] += torch.tensor([1.0, 0.0, 0.0])
+    st.poses.clear()
+    st.set_pose(-1, away, office[0].timestamp - 1 / 30)
+    st.set_pose(0, pose0, office[0].timestamp)
+    frame = office[1]
+    # measured: from the prediction the odometry ends 1.04 m off with 0.28 of the pixels
+    # inliers (0.71 from the previous pose); min_fitness 0.4 makes that a failure
+    plain = _odometry(reference="keyframe", min_fitness=0.4).track(frame, st)
+    assert plain.diverged
+    res = _odometry(reference="keyframe", min_fitness=0.4, restart=True).track(frame, st)
+    assert not res.diverged, res.message
+    assert "from the previous pose" in res.message
+    assert _point_error(frame, res.pose) < _point_error(frame, office[0].pose_gt)
+
+
+def test_coarse_start_with_a_wide_gate_still_recovers_the_pose(office):
+    st = _state(office)
+    frame = office[2]
+    res = _odometry(reference="keyframe", coarse_depth_diff=0.2).track(frame, st)
+    assert not res.diverged, res.message
+    assert _point_error(frame, res.pose) < _point_error(frame, office[0].pose_gt) / 2

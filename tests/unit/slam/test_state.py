@@ -166,3 +166,18 @@ def test_the_relocalisation_view_is_a_tracking_state():
     view = PriorView(st, (0, 0.0, torch.eye(4)))
     for name in set(members):
         assert hasattr(st, name) and hasattr(view, name), name
+
+
+def test_relocalisation_priors_nearest_keyframes_first_or_all_of_them():
+    from ffframework.slam.relocalise import relocalisation_priors
+
+    st = _state()
+    for i, x in enumerate([0.0, 0.5, 0.1, 0.3]):
+        f = room_frame(i, look_pose(x, 0, 0))
+        st.add_keyframe(f, f.pose_gt, None)
+        st.set_pose(i, f.pose_gt, f.timestamp)
+    last = room_frame(4, look_pose(0.12, 0, 0))
+    st.set_pose(4, last.pose_gt, last.timestamp)
+    assert [p[0] for p in relocalisation_priors(st, 2)] == [4, 2, 0]
+    assert [p[0] for p in relocalisation_priors(st, -1)] == [4, 2, 0, 3, 1]
+    assert relocalisation_priors(st, 0)[0][0] == 4 and len(relocalisation_priors(st, 0)) == 1
