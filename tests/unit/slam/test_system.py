@@ -234,7 +234,15 @@ def test_lockstep_maps_at_its_own_rate_and_keyframes_add_no_rounds():
             keyframes.append(i)
 
     frames = [room_frame(i, look_pose(0.01 * i, 0, 0.005 * i)) for i in range(13)]
-    run_lockstep(s, frames, progress=False, after_frame=after)
+    seen_before = []  # the hook runs before its frame is processed
+    run_lockstep(
+        s,
+        frames,
+        progress=False,
+        before_frame=lambda i: seen_before.append((i, s.next_frame)),
+        after_frame=after,
+    )
+    assert seen_before == [(i, i) for i in range(13)]
     assert rounds == [4, 8, 12]
     assert keyframes[:3] == [0, 3, 6] and 3 not in rounds and 6 not in rounds
     m = s.metrics()
