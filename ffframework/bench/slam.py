@@ -180,7 +180,7 @@ def run_case(
     dataset = registry.build("dataset", cfg.dataset)
     frames = len(dataset) if frames is None else min(int(frames), len(dataset))
     reset_peak_rss()
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     system = build_system(cfg)
     try:
         stream: Any = dataset
@@ -203,6 +203,7 @@ def run_case(
     finally:
         torch.set_num_threads(threads)
     wall_s = time.perf_counter() - t0
+    cpu_s = time.process_time() - cpu0
     m = system.metrics()
     timings = system.timings
     peak_rss = peak_rss_mb()  # of the run itself, before the fidelity readout
@@ -235,6 +236,10 @@ def run_case(
         "bootstrap_s": m["bootstrap_s"],
         "wall_s": wall_s,
         "ms_per_frame": 1000 * wall_s / m["frames"] if m["frames"] else None,
+        # CPU time of all the process's threads: on a machine shared with other work the
+        # wall time grows with the load, this much less
+        "cpu_s": cpu_s,
+        "cpu_ms_per_frame": 1000 * cpu_s / m["frames"] if m["frames"] else None,
         "frame_ms_curve": per_frame_curve(timings["frame"]),
         "params_bytes": m["params_bytes"],
         "peak_rss_mb": peak_rss,
@@ -318,6 +323,7 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "tracking_hz",
     "mapping_hz",
     "ms_per_frame",
+    "cpu_ms_per_frame",
     "track_ms",
     "map_round_ms",
     "features_ms",
