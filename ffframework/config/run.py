@@ -250,7 +250,8 @@ class RunConfig:
         threads: Torch threads in lockstep mode (null: torch's default).
         progress: Rich progress bar.
         init_pose: Pose of the first frame: ``identity`` | ``gt``.
-        map_every: Lockstep: a mapping round every n-th frame (keyframes always).
+        map_every: Lockstep: a mapping round every n frames since the last one, keyframes
+            included (a new keyframe joins the next round), so the cost per frame is constant.
         features_every: The front-end runs on a mapping round's current frame (one that
             is not a keyframe) only when its index is a multiple of n; other rounds
             supervise that frame's depth alone. Keyframes always get features (the
