@@ -58,3 +58,16 @@ def test_peak_rss_is_reported_and_reset_per_case():
     assert grown >= before + 150
     if reset_peak_rss():
         assert peak_rss_mb() < grown - 150
+
+
+def test_bad_arguments_are_refused_naming_the_option(tmp_path, capsys):
+    from ffframework.bench.slam import SEQUENCES, main
+
+    assert "tum-fr1-xyz" in SEQUENCES
+    assert main(["--strides", "0,2", "--out", str(tmp_path / "x.json")]) == 2
+    assert "--strides" in capsys.readouterr().out
+    assert main(["--sequences", "nowhere", "--data", str(tmp_path)]) == 2
+    assert "--sequences" in capsys.readouterr().out
+    assert main(["--sequences", "tum-fr1-xyz", "--data", str(tmp_path)]) == 2
+    assert "not found under" in capsys.readouterr().out
+    assert not (tmp_path / "x.json").exists()
