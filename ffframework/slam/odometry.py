@@ -269,6 +269,9 @@ class RgbdOdometryTracker(FrozenMapTracker):
         relocalise_keyframes: Keyframes the system tries per frame while lost (idem).
         restart: When tracking from the constant-velocity prediction fails, track again
             from the previous pose (a sudden stop or turn) before giving up.
+        multi_start: Track from both the prediction and the previous pose, every frame,
+            and keep the result with the larger share of inlier pixels (a start far off
+            converges silently to a wrong pose with fewer inliers; twice the cost).
         coarse_depth_diff: When > 0, a first solve on half-size images admits
             correspondences up to this many metres apart (a wide gate for steps of
             10+ cm), and the main solve starts from its result; 0 = off.
@@ -297,6 +300,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         relocalise_keyframes: int = 3,
         restart: bool = False,
         coarse_depth_diff: float = 0.0,
+        multi_start: bool = False,
     ) -> None:
         name = "rgbd_odometry tracker"
         if reference not in REFERENCES:
@@ -344,6 +348,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         self.lost_after = int(lost_after)
         self.relocalise_keyframes = int(relocalise_keyframes)
         self.restart = bool(restart)
+        self.multi_start = bool(multi_start)
         self.coarse_depth_diff = float(coarse_depth_diff)
         self._snapshot: tuple[Any, Any] | None = None
         self._version = -1
@@ -460,18 +465,27 @@ class RgbdOdometryTracker(FrozenMapTracker):
         # camera: T_ref^-1 @ T_cur; both ends are made rigid first (nearest_rigid)
         ref_pose = nearest_rigid(ref_pose)
         starts = [init]
-        if self.restart and self.constant_velocity:
+        if (self.restart or self.multi_start) and self.constant_velocity:
             previous = state.recent_good_poses(1)
             if previous:  # a sudden stop or turn: constant velocity overshoots
                 starts.append(previous[-1][2].to(dev, torch.float32))
-        failures = []
+        failures: list[str] = []
+        best: tuple[TrackResult, float] | None = None
         for k, guess in enumerate(starts):
-            res = self._track_from(guess, ref_pose, images, fallback)
-            if not res.diverged:
-                if k > 0:
-                    res.message = f"from the previous pose ({failures[0]} from the prediction)"
-                return res
-            failures.append(res.message)
+            if k > 0 and best is not None and not self.multi_start:
+                break  # restart only after a failure
+            res, fitness = self._track_from(guess, ref_pose, images, fallback)
+            if res.diverged:
+                failures.append(res.message)
+                continue
+            if k > 0:
+                res.message = "from the previous pose" + (
+                    f" ({failures[0]} from the prediction)" if failures else ""
+                )
+            if best is None or fitness > best[1]:
+                best = (res, fitness)
+        if best is not None:
+            return best[0]
         out = fail(failures[0], it=sum(self.levels(int(depth.shape[1]))))
         if len(failures) > 1:
             out.message = f"{failures[0]}; from the previous pose: {failures[1]}"
@@ -532,15 +546,16 @@ class RgbdOdometryTracker(FrozenMapTracker):
 
     def _track_from(
         self, init: Tensor, ref_pose: Tensor, images: tuple[Any, ...], fallback: Tensor
-    ) -> TrackResult:
-        """Odometry from the initial pose ``init``, with the acceptance tests of the module doc."""
+    ) -> tuple[TrackResult, float]:
+        """Odometry from ``init`` with the acceptance tests of the module doc, and its fitness."""
         levels = self.levels(int(images[1].shape[1]))
         n_iter = sum(levels)
 
-        def fail(msg: str, loss: float = math.nan) -> TrackResult:
-            return TrackResult(
+        def fail(msg: str, loss: float = math.nan) -> tuple[TrackResult, float]:
+            res = TrackResult(
                 fallback.clone(), loss, n_iter, diverged=True, message=msg, good_fraction=None
             )
+            return res, 0.0
 
         start = geometry.invert_pose(ref_pose) @ nearest_rigid(init)
         if self.coarse_depth_diff > 0:
@@ -560,7 +575,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         jump = self.implausible_jump(init, pose)
         if jump is not None:
             return fail(jump, rmse)
-        return TrackResult(pose, rmse, n_iter, good_fraction=None)
+        return TrackResult(pose, rmse, n_iter, good_fraction=None), fitness
 
 
 class HybridTracker(ImapTracker):

@@ -120,6 +120,8 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
             from the previous pose before the frame counts as a failure.
         coarse_depth_diff: When > 0, a first solve on half-size images with this wider
             correspondence gate (metres), for steps of 10+ cm; 0 = off.
+        multi_start: Track every frame from the prediction and from the previous pose and
+            keep the result with more inlier pixels (twice the odometry's cost).
     """
 
     _target_: str = "ffframework.slam.odometry.RgbdOdometryTracker"
@@ -134,6 +136,7 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
     chunk: int = 8192
     restart: bool = False
     coarse_depth_diff: float = 0.0
+    multi_start: bool = False
 
 
 @dataclass

@@ -414,3 +414,21 @@ def test_coarse_start_with_a_wide_gate_still_recovers_the_pose(office):
     res = _odometry(reference="keyframe", coarse_depth_diff=0.2).track(frame, st)
     assert not res.diverged, res.message
     assert _point_error(frame, res.pose) < _point_error(frame, office[0].pose_gt) / 2
+
+
+def test_multi_start_keeps_the_start_with_more_inliers(office):
+    # a prediction 20 cm off converges silently to a pose 13 cm off (measured; fitness 0.53
+    # against 0.71 from the previous pose): multi_start tracks from both and keeps the better
+    st = _state(office)
+    pose0 = office[0].pose_gt.to(torch.float32)
+    away = pose0.clone()
+    away[:3, 3] += torch.tensor([0.2, 0.0, 0.0])
+    st.poses.clear()
+    st.set_pose(-1, away, office[0].timestamp - 1 / 30)
+    st.set_pose(0, pose0, office[0].timestamp)
+    frame = office[1]
+    plain = _odometry(reference="keyframe").track(frame, st)
+    multi = _odometry(reference="keyframe", multi_start=True).track(frame, st)
+    assert not plain.diverged and not multi.diverged
+    assert multi.message == "from the previous pose"
+    assert _point_error(frame, multi.pose) < _point_error(frame, plain.pose) / 2
