@@ -400,9 +400,10 @@ def test_restart_from_the_previous_pose_when_the_prediction_fails(office):
     frame = office[1]
     # measured: from the prediction the odometry ends 1.04 m off with 0.28 of the pixels
     # inliers (0.71 from the previous pose); min_fitness 0.4 makes that a failure
-    plain = _odometry(reference="keyframe", min_fitness=0.4).track(frame, st)
+    kw = {"reference": "keyframe", "min_fitness": 0.4, "pyramid_iterations": [10, 5, 3]}
+    plain = _odometry(**kw, restart=False).track(frame, st)
     assert plain.diverged
-    res = _odometry(reference="keyframe", min_fitness=0.4, restart=True).track(frame, st)
+    res = _odometry(**kw, restart=True).track(frame, st)
     assert not res.diverged, res.message
     assert "from the previous pose" in res.message
     assert _point_error(frame, res.pose) < _point_error(frame, office[0].pose_gt)
@@ -417,8 +418,9 @@ def test_coarse_start_with_a_wide_gate_still_recovers_the_pose(office):
 
 
 def test_multi_start_keeps_the_start_with_more_inliers(office):
-    # a prediction 20 cm off converges silently to a pose 13 cm off (measured; fitness 0.53
-    # against 0.71 from the previous pose): multi_start tracks from both and keeps the better
+    # with 10 iterations at the coarsest level a prediction 20 cm off converges silently to a
+    # pose 13 cm off (measured; fitness 0.53 against 0.71 from the previous pose):
+    # multi_start tracks from both and keeps the better
     st = _state(office)
     pose0 = office[0].pose_gt.to(torch.float32)
     away = pose0.clone()
@@ -427,8 +429,9 @@ def test_multi_start_keeps_the_start_with_more_inliers(office):
     st.set_pose(-1, away, office[0].timestamp - 1 / 30)
     st.set_pose(0, pose0, office[0].timestamp)
     frame = office[1]
-    plain = _odometry(reference="keyframe").track(frame, st)
-    multi = _odometry(reference="keyframe", multi_start=True).track(frame, st)
+    kw = {"reference": "keyframe", "pyramid_iterations": [10, 5, 3], "restart": False}
+    plain = _odometry(**kw).track(frame, st)
+    multi = _odometry(**kw, multi_start=True).track(frame, st)
     assert not plain.diverged and not multi.diverged
     assert multi.message == "from the previous pose"
     assert _point_error(frame, multi.pose) < _point_error(frame, plain.pose) / 2
