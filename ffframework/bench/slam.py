@@ -27,8 +27,8 @@ of sensor time (:class:`PingPong`) for steadier rates; the turn at each end is a
 instantaneous reversal that the constant-velocity prediction cannot follow, so the
 ATE of such runs is not meaningful.
 
-Writes the JSON to ``--out`` (rewritten after every case) and, with ``--table PATH``,
-a Markdown table of the records there. Targets and measured results:
+Writes the JSON to ``--out`` (rewritten after every case) and, with ``--table PAGE``,
+the records' table into the ``slam`` section of ``PAGE``. Targets and measured results:
 ``docs/benchmarks.md``.
 """
 
@@ -338,6 +338,8 @@ def table(records: list[dict[str, Any]], info: dict[str, Any]) -> str:
 
     return "\n".join(
         [
+            "## SLAM: the records of the last `ffusion bench slam --table` run",
+            "",
             f"Machine: {info.get('processor')}, {info.get('cpu_count')} cores, torch "
             f"{info.get('torch')}, device {info.get('device')}, {info.get('date')}; 1-minute "
             f"load average {info.get('load_average_before')} before, "
@@ -351,11 +353,17 @@ def table(records: list[dict[str, Any]], info: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str]) -> int:
     """Run the benchmark; ``--help`` lists the options."""
-    from ffframework.bench.report import load_average, machine_info, write_json
+    from ffframework.bench.report import (
+        add_table_argument,
+        load_average,
+        machine_info,
+        update_docs_section,
+        write_json,
+    )
 
     p = argparse.ArgumentParser(prog="ffusion bench slam", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default="bench-slam.json", help="JSON output file")
-    p.add_argument("--table", default=None, help="also write a Markdown table to this file")
+    p.add_argument("--out", required=True, help="JSON file to write")
+    add_table_argument(p)
     p.add_argument(
         "--data", default=None, help="folder holding the sequences (default ../shared/data)"
     )
@@ -382,17 +390,17 @@ def main(argv: Sequence[str]) -> int:
     p.add_argument("--skip-realtime", action="store_true")
     p.add_argument("--no-fast", action="store_true", help="no fast-preset realtime cases")
     p.add_argument("--no-fidelity", action="store_true", help="skip the feature-fidelity score")
-    p.add_argument("--from-json", default=None, help="only write --table from this JSON")
+    p.add_argument("--from-json", default=None, help="only write --table's section from this JSON")
     p.add_argument("overrides", nargs="*", help="extra Hydra overrides for every case (key=value)")
     ns = p.parse_args(list(argv))
     if ns.from_json:
         import json
 
         if not ns.table:
-            print("ffusion bench slam: --from-json needs --table PATH")
+            print("ffusion bench slam: --from-json writes a table: give --table PAGE")
             return 2
         saved = json.loads(Path(ns.from_json).read_text())
-        Path(ns.table).write_text(table(saved["records"], saved["machine"]))
+        update_docs_section("slam", table(saved["records"], saved["machine"]), ns.table)
         return 0
     try:
         strides = [int(x) for x in ns.strides.split(",") if x.strip()]
@@ -433,7 +441,7 @@ def main(argv: Sequence[str]) -> int:
         info["load_average_after"] = load_average()
         write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
         if ns.table:
-            Path(ns.table).write_text(table(records, info))
+            update_docs_section("slam", table(records, info), ns.table)
 
     def sequence_overrides(seq: str, stride: int) -> list[str]:
         return [*base, *SEQUENCES[seq], f"dataset.path={data / seq}", f"dataset.stride={stride}"]

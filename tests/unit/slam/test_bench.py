@@ -38,6 +38,24 @@ def test_table_has_the_records_and_the_machine():
     assert "| lockstep | s | 2 | 3 |" in body and "2 cores" in body
 
 
+def test_table_goes_into_the_pages_slam_section(tmp_path):
+    import json
+
+    from ffframework.bench.slam import main
+
+    rec = {"case": "lockstep", "sequence": "s", "stride": 4, "frames": 3, "ate_rmse_cm": 2.5}
+    info = {"processor": "cpu", "cpu_count": 2, "torch": "2", "device": "cpu", "date": "today"}
+    saved = tmp_path / "slam.json"
+    saved.write_text(json.dumps({"records": [rec], "machine": info}))
+    page = tmp_path / "page.md"
+    page.write_text("# Page\n\nhand-written\n")
+    assert main(["--from-json", str(saved), "--out", str(tmp_path / "o.json")]) == 2
+    assert main(["--from-json", str(saved), "--out", "-", "--table", str(page)]) == 0
+    text = page.read_text()
+    assert "hand-written" in text and "<!-- bench:slam -->" in text
+    assert "| lockstep | s | 4 | 3 |" in text
+
+
 def test_per_frame_curve_means_each_part_of_the_run():
     assert per_frame_curve([0.1] * 5 + [0.3] * 5, parts=2) == [100.0, 300.0]
     assert per_frame_curve([0.002, 0.004], parts=10) == [2.0, 4.0]
@@ -64,10 +82,11 @@ def test_bad_arguments_are_refused_naming_the_option(tmp_path, capsys):
     from ffframework.bench.slam import SEQUENCES, main
 
     assert "tum-fr1-xyz" in SEQUENCES
-    assert main(["--strides", "0,2", "--out", str(tmp_path / "x.json")]) == 2
+    out = ["--out", str(tmp_path / "x.json")]
+    assert main(["--strides", "0,2", *out]) == 2
     assert "--strides" in capsys.readouterr().out
-    assert main(["--sequences", "nowhere", "--data", str(tmp_path)]) == 2
+    assert main(["--sequences", "nowhere", "--data", str(tmp_path), *out]) == 2
     assert "--sequences" in capsys.readouterr().out
-    assert main(["--sequences", "tum-fr1-xyz", "--data", str(tmp_path)]) == 2
+    assert main(["--sequences", "tum-fr1-xyz", "--data", str(tmp_path), *out]) == 2
     assert "not found under" in capsys.readouterr().out
     assert not (tmp_path / "x.json").exists()
