@@ -2,9 +2,11 @@
 
 While the system is lost it tracks each frame from the last good pose and from the
 poses of the keyframes nearest it. Trackers take their initial pose from
-``state.recent_good_poses()`` / ``state.last_good_pose``; :class:`PriorView` answers
-both with one given prior, so this works for every tracker that follows that contract,
-and the tracker's own acceptance tests decide which poses are accepted.
+``state.recent_good_poses()`` / ``state.last_good_pose`` and a frame-to-keyframe
+tracker its reference from ``state.latest_keyframe()``; :class:`PriorView` answers all
+three from one given prior (the prior's own keyframe is the reference when the prior
+is a keyframe), so this works for every tracker that follows that contract, and the
+tracker's own acceptance tests decide which poses are accepted.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from torch import Tensor
 
 from ffframework import geometry
 from ffframework.interfaces import Frame, TrackResult
-from ffframework.slam.state import SlamState
+from ffframework.slam.state import Keyframe, SlamState
 
 __all__ = ["PriorView", "pose_distance", "relocalisation_priors", "relocalise"]
 
@@ -28,8 +30,12 @@ Prior = tuple[int, float, Tensor]
 class PriorView:
     """The SLAM state as a tracker sees it, with one given pose as its only prior.
 
-    Answers ``last_good_pose`` and ``recent_good_poses`` with ``prior`` and passes
-    everything else to the real state.
+    Answers ``last_good_pose`` and ``recent_good_poses`` with ``prior``, and
+    ``latest_keyframe`` with the keyframe of the prior's frame (the newest keyframe when
+    the prior is not a keyframe, e.g. the last good pose); everything else goes to the
+    real state. Without the keyframe, a frame-to-keyframe tracker would compare the
+    frame with the newest keyframe from every prior: a prior far from it could then
+    never be confirmed.
 
     Args:
         state: The real SLAM state.
@@ -53,6 +59,11 @@ class PriorView:
         del n
         return [(self._prior[0], self._prior[1], self._prior[2].clone())]
 
+    def latest_keyframe(self) -> Keyframe | None:
+        """The prior's keyframe, else the newest keyframe (None without any)."""
+        own = self._state.keyframe_of_frame(int(self._prior[0]))
+        return own if own is not None else self._state.latest_keyframe()
+
 
 def pose_distance(a: Tensor, b: Tensor) -> float:
     """Translation (m) plus 0.3 m per radian of rotation between two ``(4, 4)`` poses."""
@@ -65,7 +76,7 @@ def relocalisation_priors(state: SlamState, n_keyframes: int) -> list[Prior]:
 
     Args:
         state: The SLAM state.
-        n_keyframes: How many keyframes (nearest the last good pose) to add.
+        n_keyframes: How many keyframes (nearest the last good pose) to add; -1: all of them.
 
     Returns:
         ``(frame, time, (4, 4) pose)`` of the last good pose and of the ``n_keyframes``
@@ -77,7 +88,7 @@ def relocalisation_priors(state: SlamState, n_keyframes: int) -> list[Prior]:
     anchor = recent[-1][2]
     kfs = [kf for kf in state.keyframe_list() if kf.frame_index != recent[-1][0]]
     kfs.sort(key=lambda kf: pose_distance(anchor, kf.pose().cpu()))
-    picked = kfs[:n_keyframes]
+    picked = kfs if n_keyframes < 0 else kfs[:n_keyframes]
     return [*recent, *((kf.frame_index, kf.timestamp, kf.pose().cpu()) for kf in picked)]
 
 

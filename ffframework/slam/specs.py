@@ -20,7 +20,8 @@ class TrackerConfig:
     Attributes:
         lost_after: Consecutive tracking failures after which the system is lost (>= 1).
         relocalise_keyframes: Keyframes (nearest the last good pose) tried per frame
-            while lost, besides the last good pose itself.
+            while lost, besides the last good pose itself; each is tracked against its
+            own images by a frame-to-keyframe tracker. -1: every keyframe.
     """
 
     lost_after: int = 3
@@ -115,6 +116,12 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
         intensity_huber_delta: Huber threshold of the intensity residual (intensity in [0, 1]).
         min_fitness: A smaller share of inlier pixels is a tracking failure (lost).
         chunk: Rays per renderer call when rendering the model view.
+        restart: When tracking from the constant-velocity prediction fails, track again
+            from the previous pose before the frame counts as a failure.
+        coarse_depth_diff: When > 0, a first solve on half-size images with this wider
+            correspondence gate (metres), for steps of 10+ cm; 0 = off.
+        multi_start: Track every frame from the prediction and from the previous pose and
+            keep the result with more inlier pixels (twice the odometry's cost).
     """
 
     _target_: str = "ffframework.slam.odometry.RgbdOdometryTracker"
@@ -127,6 +134,9 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
     intensity_huber_delta: float = 0.1
     min_fitness: float = 0.05
     chunk: int = 8192
+    restart: bool = False
+    coarse_depth_diff: float = 0.0
+    multi_start: bool = False
 
 
 @dataclass

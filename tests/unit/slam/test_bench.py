@@ -1,7 +1,7 @@
 import pytest
 from room_scene import look_pose, room_frame
 
-from ffframework.bench.slam import PingPong, _body
+from ffframework.bench.slam import PingPong, peak_rss_mb, per_frame_curve, reset_peak_rss, table
 
 
 class _Seq:
@@ -31,8 +31,62 @@ def test_pingpong_is_a_continuous_stream():
         PingPong(_Seq(1), 3, 30.0)
 
 
-def test_docs_body_has_the_table_and_the_targets():
-    rec = {"case": "lockstep", "sequence": "s", "frames": 3, "ate_rmse_cm": 2.5, "tracking_hz": 4.0}
+def test_table_has_the_records_and_the_machine():
+    rec = {"case": "lockstep", "sequence": "s", "stride": 2, "frames": 3, "ate_rmse_cm": 2.5}
     info = {"processor": "cpu", "cpu_count": 2, "torch": "2", "device": "cpu", "date": "today"}
-    body = _body([rec], info, "a note")
-    assert "| lockstep | s | 3 |" in body and "<= 3 cm" in body and "a note" in body
+    body = table([rec], info)
+    assert "| lockstep | s | 2 | 3 |" in body and "2 cores" in body
+
+
+def test_table_goes_into_the_pages_slam_section(tmp_path):
+    import json
+
+    from ffframework.bench.slam import main
+
+    rec = {"case": "lockstep", "sequence": "s", "stride": 4, "frames": 3, "ate_rmse_cm": 2.5}
+    info = {"processor": "cpu", "cpu_count": 2, "torch": "2", "device": "cpu", "date": "today"}
+    saved = tmp_path / "slam.json"
+    saved.write_text(json.dumps({"records": [rec], "machine": info}))
+    page = tmp_path / "page.md"
+    page.write_text("# Page\n\nhand-written\n")
+    assert main(["--from-json", str(saved), "--out", str(tmp_path / "o.json")]) == 2
+    assert main(["--from-json", str(saved), "--out", "-", "--table", str(page)]) == 0
+    text = page.read_text()
+    assert "hand-written" in text and "<!-- bench:slam -->" in text
+    assert "| lockstep | s | 4 | 3 |" in text
+
+
+def test_per_frame_curve_means_each_part_of_the_run():
+    assert per_frame_curve([0.1] * 5 + [0.3] * 5, parts=2) == [100.0, 300.0]
+    assert per_frame_curve([0.002, 0.004], parts=10) == [2.0, 4.0]
+    assert per_frame_curve([]) == []
+
+
+def test_peak_rss_is_reported_and_reset_per_case():
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("per-case peak memory needs Linux's /proc")
+    reset_peak_rss()
+    before = peak_rss_mb()
+    blob = bytearray(200 * 2**20)  # touched: 200 MiB resident
+    blob[::4096] = b"x" * len(blob[::4096])
+    grown = peak_rss_mb()
+    del blob
+    assert grown >= before + 150
+    if reset_peak_rss():
+        assert peak_rss_mb() < grown - 150
+
+
+def test_bad_arguments_are_refused_naming_the_option(tmp_path, capsys):
+    from ffframework.bench.slam import SEQUENCES, main
+
+    assert "tum-fr1-xyz" in SEQUENCES
+    out = ["--out", str(tmp_path / "x.json")]
+    assert main(["--strides", "0,2", *out]) == 2
+    assert "--strides" in capsys.readouterr().out
+    assert main(["--sequences", "nowhere", "--data", str(tmp_path), *out]) == 2
+    assert "--sequences" in capsys.readouterr().out
+    assert main(["--sequences", "tum-fr1-xyz", "--data", str(tmp_path), *out]) == 2
+    assert "not found under" in capsys.readouterr().out
+    assert not (tmp_path / "x.json").exists()

@@ -318,6 +318,7 @@ def test_nearest_rigid_projects_onto_rotations():
         ({"width": -1}, "width"),
         ({"depth_diff": 0}, "depth_diff"),
         ({"min_fitness": 1.5}, "min_fitness"),
+        ({"coarse_depth_diff": -0.1}, "coarse_depth_diff"),
     ],
 )
 def test_bad_settings(kw, msg):
@@ -359,3 +360,78 @@ def test_the_bench_fast_preset_composes_with_every_tracker(tracker):
     cfg = _compose([*CPU_OVERRIDES, f"tracker={tracker}", *fast_overrides(tracker)])
     assert cfg.scene.hidden_dim == 64
     assert registry.build("tracker", cfg.tracker) is not None
+
+
+def test_relocalising_from_a_keyframe_tracks_against_that_keyframe(office):
+    # keyframes of frames 0 and 9; the frame (1) lies next to keyframe 0, and
+    # relocalisation from keyframe 0's pose must compare it with keyframe 0's images,
+    # not with the newest keyframe's (9) as a plain frame-to-keyframe step does
+    from ffframework.slam.relocalise import PriorView, relocalise
+
+    st = _state(office)
+    f9 = office[9]
+    st.add_keyframe(f9, f9.pose_gt.to(torch.float32), None)
+    kf0 = st.keyframe_of_frame(0)
+    tracker = _odometry(reference="keyframe")
+    prior0 = (0, office[0].timestamp, kf0.pose())
+    tracker.track(office[1], PriorView(st, prior0))
+    want = tracker._reduce(kf0.rgb, kf0.depth, kf0.intrinsics, tracker.factor(kf0.hw[1]))[1]
+    assert torch.equal(tracker.last_reference["depth"], want)
+    # a prior that is not a keyframe (the last good pose) keeps the newest keyframe
+    tracker.track(office[1], PriorView(st, (5, office[5].timestamp, office[5].pose_gt.float())))
+    kf9 = st.keyframe_of_frame(9)
+    want9 = tracker._reduce(kf9.rgb, kf9.depth, kf9.intrinsics, tracker.factor(kf9.hw[1]))[1]
+    assert torch.equal(tracker.last_reference["depth"], want9)
+    res = relocalise(tracker, st, office[1], [prior0])
+    assert not res.diverged, res.message
+    assert _point_error(office[1], res.pose) < _point_error(office[1], office[0].pose_gt)
+
+
+def test_restart_from_the_previous_pose_when_the_prediction_fails(office):
+    # the two previous poses say the camera moved 1 m in one frame, so the constant
+    # velocity prediction lies 1 m off; the frame itself is next to the previous pose
+    st = _state(office)
+    pose0 = office[0].pose_gt.to(torch.float32)
+    away = pose0.clone()
+    away[:3, 3] += torch.tensor([1.0, 0.0, 0.0])
+    st.poses.clear()
+    st.set_pose(-1, away, office[0].timestamp - 1 / 30)
+    st.set_pose(0, pose0, office[0].timestamp)
+    frame = office[1]
+    # measured: from the prediction the odometry ends 1.04 m off with 0.28 of the pixels
+    # inliers (0.71 from the previous pose); min_fitness 0.4 makes that a failure
+    kw = {"reference": "keyframe", "min_fitness": 0.4, "pyramid_iterations": [10, 5, 3]}
+    plain = _odometry(**kw, restart=False).track(frame, st)
+    assert plain.diverged
+    res = _odometry(**kw, restart=True).track(frame, st)
+    assert not res.diverged, res.message
+    assert "from the previous pose" in res.message
+    assert _point_error(frame, res.pose) < _point_error(frame, office[0].pose_gt)
+
+
+def test_coarse_start_with_a_wide_gate_still_recovers_the_pose(office):
+    st = _state(office)
+    frame = office[2]
+    res = _odometry(reference="keyframe", coarse_depth_diff=0.2).track(frame, st)
+    assert not res.diverged, res.message
+    assert _point_error(frame, res.pose) < _point_error(frame, office[0].pose_gt) / 2
+
+
+def test_multi_start_keeps_the_start_with_more_inliers(office):
+    # with 10 iterations at the coarsest level a prediction 20 cm off converges silently to a
+    # pose 13 cm off (measured; fitness 0.53 against 0.71 from the previous pose):
+    # multi_start tracks from both and keeps the better
+    st = _state(office)
+    pose0 = office[0].pose_gt.to(torch.float32)
+    away = pose0.clone()
+    away[:3, 3] += torch.tensor([0.2, 0.0, 0.0])
+    st.poses.clear()
+    st.set_pose(-1, away, office[0].timestamp - 1 / 30)
+    st.set_pose(0, pose0, office[0].timestamp)
+    frame = office[1]
+    kw = {"reference": "keyframe", "pyramid_iterations": [10, 5, 3], "restart": False}
+    plain = _odometry(**kw).track(frame, st)
+    multi = _odometry(**kw, multi_start=True).track(frame, st)
+    assert not plain.diverged and not multi.diverged
+    assert multi.message == "from the previous pose"
+    assert _point_error(frame, multi.pose) < _point_error(frame, plain.pose) / 2

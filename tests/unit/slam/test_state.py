@@ -135,3 +135,49 @@ def test_snapshot_follows_new_classes():
     st.map_version += 1
     scene, _, _ = st.snapshot_map(into=snap[:2])
     assert scene is not snap[0] and scene.num_classes == 1
+
+
+def test_tracker_sample_counts_go_on_the_copy_and_undeclared_ones_are_an_error():
+    from torch import nn
+
+    from ffframework.slam.state import with_sample_counts
+
+    renderer = registry.build_by_name(
+        "renderer", "latent", {"n_coarse": 8, "n_fine": 4}, feature_dim=0, latent_dim=0
+    )
+    assert with_sample_counts(renderer, 16, None) is renderer
+    assert (renderer.n_coarse, renderer.n_fine) == (16, 4)
+    with pytest.raises(ValueError, match="n_fine must be >= 0"):
+        with_sample_counts(renderer, None, -1)
+    with pytest.raises(ValueError, match="has no n_coarse"):
+        with_sample_counts(nn.Identity(), 8, None)
+    assert isinstance(with_sample_counts(nn.Identity(), None, None), nn.Identity)
+
+
+def test_the_relocalisation_view_is_a_tracking_state():
+    # trackers read the state through TrackingState: the real state and the view agree
+    from ffframework.slam.relocalise import PriorView
+    from ffframework.slam.state import TrackingState
+
+    members = [m for m in vars(TrackingState) if not m.startswith("_")]
+    members += list(TrackingState.__annotations__)
+    st = _state()
+    st.set_pose(0, torch.eye(4), 0.0)
+    view = PriorView(st, (0, 0.0, torch.eye(4)))
+    for name in set(members):
+        assert hasattr(st, name) and hasattr(view, name), name
+
+
+def test_relocalisation_priors_nearest_keyframes_first_or_all_of_them():
+    from ffframework.slam.relocalise import relocalisation_priors
+
+    st = _state()
+    for i, x in enumerate([0.0, 0.5, 0.1, 0.3]):
+        f = room_frame(i, look_pose(x, 0, 0))
+        st.add_keyframe(f, f.pose_gt, None)
+        st.set_pose(i, f.pose_gt, f.timestamp)
+    last = room_frame(4, look_pose(0.12, 0, 0))
+    st.set_pose(4, last.pose_gt, last.timestamp)
+    assert [p[0] for p in relocalisation_priors(st, 2)] == [4, 2, 0]
+    assert [p[0] for p in relocalisation_priors(st, -1)] == [4, 2, 0, 3, 1]
+    assert relocalisation_priors(st, 0)[0][0] == 4 and len(relocalisation_priors(st, 0)) == 1
