@@ -1,13 +1,14 @@
 """The lock file agrees with pyproject.toml: every requirement pinned, inside its range."""
 
 import re
-import tomllib
 from pathlib import Path
 
 import pytest
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 from packaging.version import Version
+
+tomllib = pytest.importorskip("tomllib")  # Python 3.11+ (the lock's Python)
 
 ROOT = Path(__file__).resolve().parents[3]
 LOCK = ROOT / "requirements" / "lock-py311-linux-x86_64.txt"
