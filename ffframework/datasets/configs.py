@@ -100,6 +100,23 @@ class TUMConfig(DatasetConfig):
 
 
 @dataclass
+class TUMDeskConfig(TUMConfig):
+    """TUM RGB-D freiburg1/xyz with the ``tum_desk`` dense labels (docs/results.md).
+
+    Attributes:
+        labels: Labels folder; null takes them from the cache (``$FFUSION_CACHE/labels``),
+            generated there from the committed class file at first use (about a minute).
+        label_every: Every n-th frame (TUM frame id) is labelled.
+        band: Ignore band at class boundaries (pixels at 640x480).
+    """
+
+    _target_: str = "ffframework.datasets.tum_desk.dataset.TUMDeskDataset"
+    label_pattern: str = "frame-{id:06d}.label.png"
+    label_every: int = 20
+    band: int = 3
+
+
+@dataclass
 class ThreeDMatchConfig(DatasetConfig):
     """3DMatch / 7-Scenes / SUN3D-style (``frame-XXXXXX.{color,depth,pose}``).
 

@@ -194,6 +194,17 @@ def smoke_tum(tmp: Path) -> dict:
     return {"path": str(write_tum(Path(tmp) / "rgbd_dataset_freiburg1_smoke", frames=2))}
 
 
+def smoke_tum_desk(tmp: Path) -> dict:
+    """Registry smoke test: a 2-frame TUM folder with a given labels folder (no generation)."""
+    root = write_tum(Path(tmp) / "rgbd_dataset_freiburg1_smoke", frames=2)
+    labels = Path(tmp) / "tum_desk_labels"
+    labels.mkdir(parents=True, exist_ok=True)
+    h, w = dio.read_depth_raw(next((root / "depth").iterdir())).shape
+    dio.write_image(labels / "frame-000000.label.png", np.ones((h, w), np.uint8))
+    dio.write_image(labels / "frame-000000.instance.png", np.ones((h, w), np.uint16))
+    return {"path": str(root), "labels": str(labels)}
+
+
 def smoke_threedmatch(tmp: Path) -> dict:
     """Registry smoke test: a 2-frame 3DMatch folder."""
     return {"path": str(write_threedmatch(Path(tmp) / "threedmatch", frames=2))}

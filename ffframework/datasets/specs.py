@@ -10,6 +10,7 @@ from ffframework.datasets.configs import (
     SyntheticConfig,
     ThreeDMatchConfig,
     TUMConfig,
+    TUMDeskConfig,
 )
 from ffframework.plugins.spec import PluginSpec
 
@@ -23,6 +24,14 @@ SPECS: list[PluginSpec] = [
         "TUM RGB-D (rgb.txt/depth.txt/groundtruth.txt, timestamp association, depth/5000, "
         "fr1/2/3 intrinsics)",
         smoke_factory=f"{_FIX}:smoke_tum",
+    ),
+    PluginSpec(
+        "dataset",
+        "tum_desk",
+        TUMDeskConfig,
+        "TUM fr1/xyz with dense desk labels ray-cast from a labelled TSDF mesh (generated "
+        "into the cache at first use)",
+        smoke_factory=f"{_FIX}:smoke_tum_desk",
     ),
     PluginSpec(
         "dataset",

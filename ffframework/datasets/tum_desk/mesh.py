@@ -1,0 +1,116 @@
+"""The reference mesh of a labelled sequence: a TSDF fused with the reference poses.
+
+Dense labels of RGB-D benchmarks are made on a reconstruction, not per image
+(ScanNet, Replica): the sequence is fused into one TSDF with the motion-capture poses,
+its surface extracted, its vertices labelled once, and the labels ray-cast back into
+the frames. A moving person is mostly carved out by the later frames that see the
+space behind it; what remains is not labelled (see :mod:`.vertex_labels`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ffframework.interfaces import Intrinsics
+
+
+def open3d_camera(intrinsics: Intrinsics):
+    """``intrinsics`` as open3d's pinhole camera (its principal point is in pixel-index units).
+
+    ffframework puts pixel ``(0, 0)``'s centre at ``(0.5, 0.5)`` (``interfaces``), open3d
+    at ``(0, 0)``: the principal point moves by half a pixel.
+    """
+    import open3d as o3d
+
+    return o3d.camera.PinholeCameraIntrinsic(
+        intrinsics.width,
+        intrinsics.height,
+        intrinsics.fx,
+        intrinsics.fy,
+        intrinsics.cx - 0.5,
+        intrinsics.cy - 0.5,
+    )
+
+
+def fuse_tsdf(
+    depths: Sequence[np.ndarray],
+    colours: Sequence[np.ndarray],
+    poses: Sequence[np.ndarray],
+    intrinsics: Intrinsics,
+    *,
+    voxel: float = 0.01,
+    trunc: float = 0.04,
+    depth_max: float = 4.0,
+    min_weight: float = 3.0,
+    block_count: int = 40000,
+):
+    """A triangle mesh of the TSDF fused from metric depth images at their poses.
+
+    Args:
+        depths: ``(H, W)`` float32 depths in metres (0 = invalid).
+        colours: ``(H, W, 3)`` float32 colours in ``[0, 1]`` (the mesh's vertex colours).
+        poses: ``(4, 4)`` camera-to-world poses (OpenCV camera axes).
+        intrinsics: The camera of the images.
+        voxel: TSDF voxel edge (m).
+        trunc: Truncation distance (m).
+        depth_max: Depths beyond this are not fused (m).
+        min_weight: Voxels seen fewer times are not surface (open3d's default).
+        block_count: Initial capacity of the voxel-block hash map (8^3-voxel blocks).
+
+    Returns:
+        An ``open3d.geometry.TriangleMesh`` with vertex colours and normals.
+
+    Raises:
+        ValueError: The lists differ in length, are empty, or an image has the wrong size.
+    """
+    import open3d as o3d
+    import open3d.core as o3c
+
+    if not (len(depths) == len(colours) == len(poses)) or not depths:
+        raise ValueError(
+            f"fuse_tsdf: need as many depths, colours and poses (got {len(depths)}, "
+            f"{len(colours)}, {len(poses)}), at least one"
+        )
+    h, w = intrinsics.height, intrinsics.width
+    k_mat = o3c.Tensor(open3d_camera(intrinsics).intrinsic_matrix, o3c.float64)
+    # the tensor VoxelBlockGrid (open3d's legacy ScalableTSDFVolume extracts nothing in 0.20)
+    grid = o3d.t.geometry.VoxelBlockGrid(
+        attr_names=("tsdf", "weight", "color"),
+        attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
+        attr_channels=((1), (1), (3)),
+        voxel_size=float(voxel),
+        block_resolution=8,
+        block_count=int(block_count),
+        device=o3c.Device("CPU:0"),
+    )
+    for k, (d, c, pose) in enumerate(zip(depths, colours, poses, strict=True)):
+        if d.shape != (h, w) or c.shape[:2] != (h, w):
+            raise ValueError(
+                f"fuse_tsdf: image {k} is {d.shape[::-1]} / {c.shape[1::-1]}, the camera {w}x{h}"
+            )
+        depth = o3d.t.geometry.Image(
+            o3c.Tensor(np.clip(np.round(d * 1000.0), 0, 65535).astype(np.uint16))
+        )
+        colour = o3d.t.geometry.Image(
+            o3c.Tensor(np.ascontiguousarray((np.clip(c, 0, 1) * 255).astype(np.uint8)))
+        )
+        ext = o3c.Tensor(np.linalg.inv(np.asarray(pose, dtype=np.float64)))
+        blocks = grid.compute_unique_block_coordinates(
+            depth, k_mat, ext, 1000.0, float(depth_max), float(trunc) / float(voxel)
+        )
+        grid.integrate(
+            blocks,
+            depth,
+            colour,
+            k_mat,
+            k_mat,
+            ext,
+            1000.0,
+            float(depth_max),
+            float(trunc) / float(voxel),
+        )
+    mesh = grid.extract_triangle_mesh(weight_threshold=float(min_weight)).to_legacy()
+    mesh.compute_vertex_normals()
+    return mesh
