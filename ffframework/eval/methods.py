@@ -17,7 +17,13 @@ from typing import Any
 from ffframework.eval.clicks import SceneClicks
 from ffframework.eval.frames import EvalFrames
 from ffframework.eval.options import as_list, option, plain
-from ffframework.eval.runner import MethodRun, frontend_name, run_fused, run_knn_2d_variants
+from ffframework.eval.runner import (
+    MethodRun,
+    frontend_name,
+    run_fused,
+    run_knn_2d_variants,
+    run_voxel_fusion,
+)
 from ffframework.eval.text_queries import check_queries
 from ffframework.plugins import registry
 
@@ -36,7 +42,14 @@ __all__ = [
 DEFAULT_HEAD = "feature_nn"
 
 #: The methods ``eval.methods`` may name, in the order they are run.
-METHODS = ("fused", "feature_knn_2d", "feature_knn_2d_centred", "ilabel", "no_features")
+METHODS = (
+    "fused",
+    "feature_knn_2d",
+    "feature_knn_2d_centred",
+    "voxel_fusion",
+    "ilabel",
+    "no_features",
+)
 
 #: Config keys merged into the system for ``ilabel`` unless ``eval.ilabel_overrides`` says
 #: otherwise: no features, a colour head (geometry + colour, photometric loss).
@@ -51,7 +64,7 @@ def method_name(kind: str, frontend: str | None = None, head: str | None = None)
     """Row name: ``fused[efficientnet_lite0]/feature_nn``, ``feature_knn_2d[...]``, ``ilabel``."""
     if kind == "fused":
         return f"fused[{frontend}]/{head}"
-    if kind in ("feature_knn_2d", "feature_knn_2d_centred"):
+    if kind in ("feature_knn_2d", "feature_knn_2d_centred", "voxel_fusion"):
         return f"{kind}[{frontend}]"
     return kind
 
@@ -100,6 +113,34 @@ def requested_methods(ev: Any) -> list[str]:
 def requested_heads(ev: Any) -> list[str]:
     """``eval.heads``: the label heads the fused system is read out with (``feature_nn``)."""
     return [str(h) for h in as_list(option(ev, "heads", [DEFAULT_HEAD]))]
+
+
+def voxel_fusion_poses(cfg: Any, dataset: Sequence, system: Any) -> tuple[dict[int, Any], str]:
+    """The poses ``voxel_fusion`` integrates with, and what they are.
+
+    ``eval.poses=estimated`` (default): the fused run's final estimated trajectory (the
+    poses the fused map is read out with); ``gt``, or no fused run of this front-end to
+    take them from: the dataset's reference poses.
+
+    Raises:
+        ValueError: Reference poses are needed and the dataset has none.
+    """
+    import numpy as np
+
+    want = str(option(cfg, "eval.poses", "estimated"))
+    if want == "estimated" and system is not None:
+        idx, _, poses = system.state.trajectory()
+        return {int(i): np.asarray(p, dtype=np.float64) for i, p in zip(idx, poses, strict=True)}, (
+            "estimated"
+        )
+    gt = dataset.gt_trajectory() if hasattr(dataset, "gt_trajectory") else None
+    if gt is None:
+        raise ValueError(
+            "voxel_fusion: needs poses: run it with `fused` in eval.methods (estimated poses) "
+            "or on a dataset with reference poses (eval.poses=gt)"
+        )
+    source = "gt" if want == "gt" else "gt (no fused run to take estimated poses from)"
+    return {i: gt[i].numpy() for i in range(len(gt))}, source
 
 
 def run_methods(
@@ -185,6 +226,22 @@ def run_methods(
                     knn[c].snapshots["before_part"] = before[c].preds
             for kind, c in zip(kinds, centres, strict=True):
                 runs[method_name(kind, fe)] = knn[c]
+        if "voxel_fusion" in methods:
+            if frontend is None:
+                frontend = registry.build("frontend", registry.config_for("frontend", fe))
+            poses, source = voxel_fusion_poses(cfg, dataset, system)
+            log(f"[eval] scene {scene}: voxel_fusion with {fe} ({source} poses)")
+            runs[method_name("voxel_fusion", fe)] = run_voxel_fusion(
+                frontend,
+                dataset,
+                clicks.clicks,
+                frames,
+                clicks.classes,
+                poses,
+                pose_source=source,
+                voxel=float(option(ev, "voxel_size", 0.02)),
+                device=str(option(cfg, "device", "cpu")),
+            )
         del system, frontend  # free this front-end's map before the next one is built
     # The feature-free baselines: the same system with the front-end off, read out by the
     # semantic head trained from the clicks alone.

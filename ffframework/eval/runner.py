@@ -7,6 +7,10 @@
   each scored frame rendered once at its estimated pose.
 * **feature_knn_2d** (Sec. IV-G): :class:`ffframework.labels.baselines.FeatureKNN2D`
   with the same front-end and clicks, on the same frames.
+* **voxel_fusion**: the explicit 3D fusion baseline (ConceptFusion / OpenFusion): a
+  TSDF voxel grid holding the running mean of the front-end features, read out by ray
+  casting (:mod:`ffframework.labels.voxel_fusion`), integrated at the fused run's
+  estimated poses (or the reference poses with ``eval.poses=gt``).
 * **ilabel** (Sec. IV-G): the same system with features off and a colour head
   (geometry + colour, photometric loss), read out by ``semantic_mlp``.
 
@@ -41,6 +45,7 @@ __all__ = [
     "MethodRun",
     "run_fused",
     "run_knn_2d_variants",
+    "run_voxel_fusion",
     "system_config",
     "build_head",
     "readout_heads",
@@ -452,3 +457,66 @@ def run_knn_2d_variants(
         c: MethodRun(preds[c], shared + own[c], {"anchors": int(base.anchors.shape[0])})
         for c, base in bases.items()
     }
+
+
+def run_voxel_fusion(
+    frontend: Any,
+    dataset: Sequence,
+    clicks: Sequence[Click],
+    frames: EvalFrames,
+    classes: Sequence[str],
+    poses: Mapping[int, np.ndarray],
+    *,
+    pose_source: str,
+    voxel: float = 0.02,
+    device: str | torch.device = "cpu",
+) -> MethodRun:
+    """The explicit-fusion baseline (:mod:`ffframework.labels.voxel_fusion`) on one scene.
+
+    Every frame with a pose is integrated at that pose; each scored frame is read out
+    at its pose.
+
+    Args:
+        frontend: A built FrontEnd (shared with the other methods).
+        dataset: The scene's frames.
+        clicks: The clicks.
+        frames: The scored frames.
+        classes: Class order.
+        poses: frame -> ``(4, 4)`` camera-to-world pose (estimated or reference).
+        pose_source: What the poses are (recorded in the run's info).
+        voxel: Voxel edge (m).
+        device: Where the front-end runs.
+    """
+    from ffframework.labels.voxel_fusion import VoxelFeatureFusion
+
+    t0 = time.perf_counter()
+    intr = dataset.intrinsics
+    vf = VoxelFeatureFusion(frontend, intr, voxel=voxel, device=device)
+    skipped = 0
+    for i in range(len(dataset)):
+        if i not in poses:
+            skipped += 1
+            continue
+        try:
+            f = dataset[i]
+        except ValueError as exc:  # a bad frame: skipped as the online loop skips it
+            warnings.warn(f"voxel_fusion: frame {i} skipped: {exc}", RuntimeWarning, stacklevel=2)
+            skipped += 1
+            continue
+        vf.integrate(f.rgb, f.depth, poses[i])
+    vf.set_clicks(clicks, dict(poses), lambda i: dataset[i].rgb, list(classes))
+    preds = {}
+    for i in frames.frames:
+        if i not in poses:
+            raise ValueError(f"voxel_fusion: scored frame {i} has no pose")
+        preds[i] = vf.predict(frames.rgb[i], poses[i]).numpy().astype(np.int16)
+    mem = vf.memory_bytes()
+    info = {
+        "poses": pose_source,
+        "voxel_m": voxel,
+        "frames_integrated": vf.frames,
+        "frames_skipped": skipped,
+        "feature_voxels": vf.feature_voxels,
+        "memory_mb": {k: round(v / 2**20, 1) for k, v in mem.items()},
+    }
+    return MethodRun(preds, time.perf_counter() - t0, info)
