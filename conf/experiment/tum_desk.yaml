@@ -30,6 +30,7 @@ clicks:
 
 eval:
   name: tum_desk
+  methods: [fused, feature_knn_2d, voxel_fusion, ilabel]
   count: 8            # 8 of the 40 labelled frames (ids 20, 120, ...), evenly spread
   scenes:
     - {name: tum-desk}

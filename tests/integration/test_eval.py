@@ -325,3 +325,26 @@ def test_score_run_scores_a_finished_run_for_its_metrics(tmp_path):
         and 0 not in out["scored_frames"]
     )
     assert len(list((tmp_path / "segmentation").glob("*.png"))) == len(out["scored_frames"])
+
+
+def test_voxel_fusion_runs_beside_the_2d_baseline(tmp_path, score):
+    res = _eval(
+        tmp_path,
+        "frontend=random_projection",
+        "eval.methods=[feature_knn_2d,voxel_fusion]",
+        "eval.count=3",
+        "eval.overlays=0",
+    )
+    methods = res["results"][0]["methods"]
+    vf, knn = (
+        methods["voxel_fusion[random_projection]"],
+        methods["feature_knn_2d[random_projection]"],
+    )
+    assert vf["frames"] == knn["frames"] and vf["scored_pixels"] == knn["scored_pixels"]
+    info = vf["info"]
+    # no fused run here: the reference poses, every frame integrated
+    assert info["poses"].startswith("gt") and info["frames_integrated"] == 24
+    assert info["feature_voxels"] > 0
+    assert set(vf["per_class_iou"]) == set(knn["per_class_iou"])
+    # measured 0.527 (seeds 0 and 1: the reference poses make it deterministic but for float kernels)
+    assert score("voxel_fusion_miou", vf["miou"]) > 0.4

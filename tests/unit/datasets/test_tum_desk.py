@@ -174,14 +174,13 @@ def test_band_and_depth_check_ignore_the_right_pixels():
 
 @pytest.mark.shared_data
 def test_real_labels_of_a_few_frames_are_sane(shared_data, tmp_path):
+    from ffframework.datasets import io as dio
     from ffframework.datasets.tum_desk.generate import (
         IGNORE,
         LabelSettings,
         generate_labels,
         load_class_file,
     )
-
-    from ffframework.datasets import io as dio
 
     seq = shared_data / "tum-fr1-xyz"
     if not seq.is_dir():
