@@ -192,7 +192,8 @@ def test_real_labels_of_a_few_frames_are_sane(shared_data, tmp_path):
         lab = dio.read_label(Path(out) / f"frame-{fid:06d}.label.png")
         inst = dio.read_label(Path(out) / f"frame-{fid:06d}.instance.png")
         share = (lab != IGNORE).mean()
-        assert 0.4 < share < 0.85, share  # measured 0.59 / 0.71 with every 2nd frame fused
+        # measured 0.47 / 0.50 with every 2nd frame fused (the cached labels); passes with every 8th
+        assert 0.4 < share < 0.85, share
         present = set(np.unique(lab).tolist())
         assert {ids["desk"], ids["monitor"], ids["keyboard"], ids["book"]} <= present
         # the front monitor fills the top middle; the keyboard sits below-right of it
