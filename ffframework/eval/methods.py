@@ -115,8 +115,10 @@ def requested_heads(ev: Any) -> list[str]:
     return [str(h) for h in as_list(option(ev, "heads", [DEFAULT_HEAD]))]
 
 
-def voxel_fusion_poses(cfg: Any, dataset: Sequence, system: Any) -> tuple[dict[int, Any], str]:
-    """The poses ``voxel_fusion`` integrates with, and what they are.
+def voxel_fusion_poses(
+    cfg: Any, dataset: Sequence, system: Any
+) -> tuple[dict[int, Any], dict[int, Any], str]:
+    """The poses ``voxel_fusion`` integrates with, those it reads out at, and what they are.
 
     ``eval.poses=estimated`` (default): the fused run's final estimated trajectory (the
     poses the fused map is read out with); ``gt``, or no fused run of this front-end to
@@ -129,10 +131,17 @@ def voxel_fusion_poses(cfg: Any, dataset: Sequence, system: Any) -> tuple[dict[i
 
     want = str(option(cfg, "eval.poses", "estimated"))
     if want == "estimated" and system is not None:
-        idx, _, poses = system.state.trajectory()
-        return {int(i): np.asarray(p, dtype=np.float64) for i, p in zip(idx, poses, strict=True)}, (
-            "estimated"
-        )
+        # frames the tracker lost carry only the last good pose: not integrated (the scored
+        # frames are still read out at the trajectory's pose, as the fused map is)
+        def as_dict(traj: Any) -> dict[int, Any]:
+            idx, _, poses = traj
+            return {
+                int(i): np.asarray(p, dtype=np.float64) for i, p in zip(idx, poses, strict=True)
+            }
+
+        every = as_dict(system.state.trajectory())
+        tracked = getattr(system, "tracked_trajectory", None)
+        return (as_dict(tracked()) if tracked is not None else every), every, "estimated"
     gt = dataset.gt_trajectory() if hasattr(dataset, "gt_trajectory") else None
     if gt is None:
         raise ValueError(
@@ -140,7 +149,8 @@ def voxel_fusion_poses(cfg: Any, dataset: Sequence, system: Any) -> tuple[dict[i
             "or on a dataset with reference poses (eval.poses=gt)"
         )
     source = "gt" if want == "gt" else "gt (no fused run to take estimated poses from)"
-    return {i: gt[i].numpy() for i in range(len(gt))}, source
+    ref = {i: gt[i].numpy() for i in range(len(gt))}
+    return ref, ref, source
 
 
 def run_methods(
@@ -229,7 +239,7 @@ def run_methods(
         if "voxel_fusion" in methods:
             if frontend is None:
                 frontend = registry.build("frontend", registry.config_for("frontend", fe))
-            poses, source = voxel_fusion_poses(cfg, dataset, system)
+            poses, readout_poses, source = voxel_fusion_poses(cfg, dataset, system)
             log(f"[eval] scene {scene}: voxel_fusion with {fe} ({source} poses)")
             runs[method_name("voxel_fusion", fe)] = run_voxel_fusion(
                 frontend,
@@ -238,6 +248,7 @@ def run_methods(
                 frames,
                 clicks.classes,
                 poses,
+                readout_poses=readout_poses,
                 pose_source=source,
                 voxel=float(option(ev, "voxel_size", 0.02)),
                 device=str(option(cfg, "device", "cpu")),

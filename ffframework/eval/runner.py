@@ -468,12 +468,13 @@ def run_voxel_fusion(
     poses: Mapping[int, np.ndarray],
     *,
     pose_source: str,
+    readout_poses: Mapping[int, np.ndarray] | None = None,
     voxel: float = 0.02,
     device: str | torch.device = "cpu",
 ) -> MethodRun:
     """The explicit-fusion baseline (:mod:`ffframework.labels.voxel_fusion`) on one scene.
 
-    Every frame with a pose is integrated at that pose; each scored frame is read out
+    Every frame in ``poses`` is integrated at its pose; each scored frame is read out
     at its pose.
 
     Args:
@@ -482,7 +483,9 @@ def run_voxel_fusion(
         clicks: The clicks.
         frames: The scored frames.
         classes: Class order.
-        poses: frame -> ``(4, 4)`` camera-to-world pose (estimated or reference).
+        poses: frame -> ``(4, 4)`` camera-to-world pose of the frames to integrate
+            (estimated or reference).
+        readout_poses: frame -> pose the scored frames are read out at (default ``poses``).
         pose_source: What the poses are (recorded in the run's info).
         voxel: Voxel edge (m).
         device: Where the front-end runs.
@@ -504,12 +507,13 @@ def run_voxel_fusion(
             skipped += 1
             continue
         vf.integrate(f.rgb, f.depth, poses[i])
-    vf.set_clicks(clicks, dict(poses), lambda i: dataset[i].rgb, list(classes))
+    at = dict(readout_poses if readout_poses is not None else poses)
+    vf.set_clicks(clicks, at, lambda i: dataset[i].rgb, list(classes))
     preds = {}
     for i in frames.frames:
-        if i not in poses:
+        if i not in at:
             raise ValueError(f"voxel_fusion: scored frame {i} has no pose")
-        preds[i] = vf.predict(frames.rgb[i], poses[i]).numpy().astype(np.int16)
+        preds[i] = vf.predict(frames.rgb[i], at[i]).numpy().astype(np.int16)
     mem = vf.memory_bytes()
     info = {
         "poses": pose_source,
