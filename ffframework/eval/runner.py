@@ -475,7 +475,7 @@ def run_voxel_fusion(
     """The explicit-fusion baseline (:mod:`ffframework.labels.voxel_fusion`) on one scene.
 
     Every frame in ``poses`` is integrated at its pose; each scored frame is read out
-    at its pose.
+    at its pose in ``readout_poses``.
 
     Args:
         frontend: A built FrontEnd (shared with the other methods).
