@@ -346,5 +346,5 @@ def test_voxel_fusion_runs_beside_the_2d_baseline(tmp_path, score):
     assert info["poses"].startswith("gt") and info["frames_integrated"] == 24
     assert info["feature_voxels"] > 0
     assert set(vf["per_class_iou"]) == set(knn["per_class_iou"])
-    # measured 0.527 (seeds 0 and 1: the reference poses make it deterministic but for float kernels)
+    # measured 0.527 at seeds 0 and 1 (reference poses: deterministic but for float kernels)
     assert score("voxel_fusion_miou", vf["miou"]) > 0.4
