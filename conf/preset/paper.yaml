@@ -26,4 +26,3 @@ segmentation:
   readout: full
   holes: map
   anchors: rendered
-  centre: none

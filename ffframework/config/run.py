@@ -28,7 +28,7 @@ from typing import Any
 from omegaconf import MISSING
 
 from ffframework.labels.segment_config import SEGMENT_DEFAULTS as SEG
-from ffframework.labels.segment_config import AnchorSource, CentreMode, HoleReadout
+from ffframework.labels.segment_config import AnchorSource, HoleReadout
 from ffframework.renderers.readout_config import READOUT_DEFAULTS as READOUT
 from ffframework.renderers.readout_config import ReadoutMode
 from ffframework.slam.mapper_config import MapperConfig
@@ -36,7 +36,6 @@ from ffframework.slam.system_config import SYSTEM_DEFAULTS
 
 __all__ = [
     "AnchorSource",
-    "CentreMode",
     "CheckpointConfig",
     "HoleReadout",
     "ReadoutMode",
@@ -145,12 +144,6 @@ class SegmentationConfig:
             map like every other pixel) or ``front_end`` (the front-end's own features of
             the view, nearest click by cosine, as the 2D baseline labels them: where the
             sensor saw no surface, the map holds no observed geometry to render).
-        centre: Which cosine readouts compare features after subtracting the mean
-            front-end feature of the keyframes
-            (:func:`ffframework.labels.segment.keyframe_feature_mean`): ``none`` (the raw
-            features, as the paper), ``map`` (the map's feature heads) or ``all`` (also
-            the front-end labels of the depth holes). The ``feature_knn_2d`` baseline
-            stays raw (``ffusion eval``'s ``feature_knn_2d_centred`` is the centred one).
     """
 
     enabled: bool = True
@@ -164,7 +157,6 @@ class SegmentationConfig:
     hole_stride: int = READOUT.hole_stride
     anchors: AnchorSource = SEG.anchors
     holes: HoleReadout = SEG.holes
-    centre: CentreMode = SEG.centre
 
 
 @dataclass

@@ -33,9 +33,9 @@ from ffframework.datasets.clicks import Click
 from ffframework.eval.frames import EvalFrames
 from ffframework.labels.baselines import FeatureKNN2D
 from ffframework.labels.clicks import ClickSchedule, ClickWarning
-from ffframework.labels.segment import classify_view, keyframe_feature_mean, refit_head
+from ffframework.labels.segment import classify_view, refit_head
 from ffframework.labels.segment_config import SEGMENT_DEFAULTS as SEG
-from ffframework.labels.segment_config import CentreMode, HoleReadout
+from ffframework.labels.segment_config import HoleReadout
 from ffframework.plugins import registry
 from ffframework.renderers.readout import measured_mask
 from ffframework.renderers.readout_config import READOUT_DEFAULTS as RD
@@ -134,26 +134,21 @@ def _snapshot(
     """Freeze the current map and fit ``heads`` on the current clicks.
 
     ``readout["anchors"]`` (:func:`readout_settings`) is the clicks' feature source
-    (:func:`ffframework.labels.segment.render_clicks`), and ``readout["centre"]``
-    (``map`` or ``all``) whether the feature heads centre their features; each defaults
-    to :data:`~ffframework.labels.segment_config.SEGMENT_DEFAULTS`.
+    (:func:`ffframework.labels.segment.render_clicks`); it defaults to
+    :data:`~ffframework.labels.segment_config.SEGMENT_DEFAULTS`.
     """
     anchors = str((readout or {}).get("anchors", SEG.anchors))
-    centre = str((readout or {}).get("centre", SEG.centre)) != CentreMode.none
-    mean = keyframe_feature_mean(system.state) if centre else None  # once for every head
     for head in heads.values():
-        refit_head(head, system.state, anchors, centre=mean)
+        refit_head(head, system.state, anchors)
     scene, renderer, _ = system.state.snapshot_map()
     return _MapSnapshot(scene, renderer, dict(heads), list(system.state.class_names))
 
 
-def _hole_filler(system: Any, centre: bool = False) -> FeatureKNN2D | None:
+def _hole_filler(system: Any) -> FeatureKNN2D | None:
     """The front-end's own nearest-click labels, for pixels without measured depth.
 
     The anchors are the clicks' front-end features in their keyframes (class ids in the
     system's order); None when the run has no front-end or no click with features.
-    ``centre``: compare features less the keyframes' mean feature
-    (``segmentation.centre=all``).
     """
     from ffframework.eval.fidelity import click_features
 
@@ -164,9 +159,6 @@ def _hole_filler(system: Any, centre: bool = False) -> FeatureKNN2D | None:
         return None
     fill = FeatureKNN2D(system.frontend, system.device)
     fill.anchors, fill.anchor_classes = feats.float(), classes.to(feats.device)
-    mean = keyframe_feature_mean(system.state) if centre else None
-    if mean is not None:
-        fill.centre_on(mean)
     return fill
 
 
@@ -191,7 +183,6 @@ def readout_settings(cfg: Any) -> dict[str, Any]:
         "band_samples": int(option(cfg, "segmentation.band_samples", RD.band_samples)),
         "band": option(cfg, "segmentation.band", RD.band),
         "hole_stride": int(option(cfg, "segmentation.hole_stride", RD.hole_stride)),
-        "centre": str(option(cfg, "segmentation.centre", SEG.centre)),
     }
 
 
@@ -210,9 +201,8 @@ def _readout(
     state = system.state
     view = dict(readout or {})
     view.pop("anchors", None)  # used when the heads were fitted (_snapshot)
-    centre = str(view.pop("centre", SEG.centre)) == CentreMode.all
     holes = str(view.pop("holes", SEG.holes))
-    fill = _hole_filler(system, centre) if holes == HoleReadout.front_end else None
+    fill = _hole_filler(system) if holes == HoleReadout.front_end else None
     lut = torch.tensor(
         [frames.classes.index(c) if c in frames.classes else -1 for c in snap.class_names] + [-1],
         dtype=torch.long,

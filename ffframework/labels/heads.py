@@ -88,12 +88,6 @@ class ClickLabelHead(LabelHead):
     Args:
         feature_dim: ``k`` of the decoded features (build-time kwarg, see
             :func:`ffframework.assembly.label_head_kwargs`).
-
-    Attributes:
-        centre: ``(k,)`` subtracted from every feature a feature head reads (the clicks'
-            when fitting, the queries' when predicting) before the cosine comparison, or
-            None (the paper's raw features). Set by
-            :func:`ffframework.labels.segment.refit_head` (``segmentation.centre``).
     """
 
     #: The :class:`RenderOutput` field the head reads.
@@ -104,7 +98,6 @@ class ClickLabelHead(LabelHead):
             raise ValueError(f"{type(self).__name__}: feature_dim must be >= 0, got {feature_dim}")
         self.feature_dim = int(feature_dim)
         self.class_names: list[str] = []
-        self.centre: Tensor | None = None
 
     def add_class(self, name: str) -> int:
         """Define class ``name`` (a no-op returning its id when it exists)."""
@@ -145,8 +138,6 @@ class ClickLabelHead(LabelHead):
                     else "(has the scene network a semantic head with at least one class?)"
                 )
             )
-        if self.uses == "feature" and self.centre is not None:
-            value = value - self.centre.to(value)
         return value
 
 

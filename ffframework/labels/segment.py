@@ -43,7 +43,6 @@ __all__ = [
     "click_front_end_feature",
     "render_clicks",
     "refit_head",
-    "keyframe_feature_mean",
     "classify_view",
     "segment_view",
     "as_render_output",
@@ -130,40 +129,16 @@ def _front_end_anchors(
     return dataclasses.replace(out, feature=feats)
 
 
-def keyframe_feature_mean(state: Any) -> Tensor | None:
-    """``(k,)`` mean front-end feature over every cell of the state's keyframes.
-
-    The point the map's decoded features shrink towards: the L2 feature loss fits the mean
-    of the targets first, and an under-fitted map decodes features pulled towards it.
-    None when no keyframe has features.
-    """
-    total: Tensor | None = None
-    cells = 0
-    for kf in state.keyframe_list():
-        if kf.features is None:
-            continue
-        flat = kf.features.float().flatten(1)  # (k, H' W')
-        total = flat.sum(1) if total is None else total + flat.sum(1)
-        cells += flat.shape[1]
-    return None if total is None or cells == 0 else total / cells
-
-
-def refit_head(
-    head: Any, state: Any, anchors: str = SEGMENT_DEFAULTS.anchors, centre: Tensor | None = None
-) -> None:
+def refit_head(head: Any, state: Any, anchors: str = SEGMENT_DEFAULTS.anchors) -> None:
     """Align ``head``'s classes with the state's and refit it on the clicks' current renders.
 
     ``anchors``: where the clicks' feature vectors come from (:func:`render_clicks`).
-    ``centre``: ``(k,)`` a feature head subtracts before comparing features (its
-    ``centre``), normally :func:`keyframe_feature_mean` of ``state``; None: raw features.
     """
     if hasattr(head, "sync_classes"):
         head.sync_classes(list(state.class_names))
     if not hasattr(head, "fit"):
         return
     uses_features = head.uses == "feature"
-    if uses_features and hasattr(head, "centre"):
-        head.centre = centre
     render, labels = render_clicks(state, features=uses_features, anchors=anchors)
     if render is not None:
         head.fit(render, labels)
@@ -198,8 +173,7 @@ def latent_classifier(head: LabelHead, renderer: Renderer) -> Callable[[Tensor],
     For a 1-NN cosine head (anchors ``a_m``) and a cosine classifier (weights ``w_c``) the
     class is ``argmax <G(x), v / |v|>`` (``|G(x)|`` is shared by all ``v``), and with
     ``G(x) = W x + b`` that is ``argmax <x, W^T v> + <b, v>``: the same class from the
-    ``h``-dim latent, up to float rounding (near ties may flip). A head with a ``centre``
-    ``c`` compares ``G(x) - c``: the offset becomes ``<b - c, v>``. A decoder whose last
+    ``h``-dim latent, up to float rounding (near ties may flip). A decoder whose last
     layer is linear is folded the same way through that layer, ``x`` then being what the
     layers before it output.
 
@@ -225,9 +199,6 @@ def latent_classifier(head: LabelHead, renderer: Renderer) -> Callable[[Tensor],
     v = F.normalize(vecs.float().to(dev), dim=1)  # (M, k)
     proj = v @ g.weight.float()  # (M, h): W^T v
     bias = g.bias.float() if g.bias is not None else v.new_zeros(v.shape[1])
-    centre = getattr(head, "centre", None)
-    if centre is not None:
-        bias = bias - centre.to(bias)
     offset = v @ bias  # (M,)
     classes = classes.to(dev)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-__all__ = ["SEGMENT_DEFAULTS", "AnchorSource", "CentreMode", "HoleReadout", "SegmentDefaults"]
+__all__ = ["SEGMENT_DEFAULTS", "AnchorSource", "HoleReadout", "SegmentDefaults"]
 
 
 class AnchorSource(StrEnum):
@@ -35,24 +35,12 @@ class HoleReadout(StrEnum):
     front_end = "front_end"
 
 
-class CentreMode(StrEnum):
-    """Which cosine readouts compare features less the keyframes' mean feature."""
-
-    #: The raw features (the paper's).
-    none = "none"
-    #: The map's feature heads.
-    map = "map"
-    #: Also the front-end labels of the depth holes.
-    all = "all"
-
-
 @dataclass(frozen=True)
 class SegmentDefaults:
     """Defaults of segmenting a view with clicks (their meaning: ``SegmentationConfig``)."""
 
     anchors: AnchorSource = AnchorSource.rendered
     holes: HoleReadout = HoleReadout.front_end
-    centre: CentreMode = CentreMode.none
 
 
 #: The one instance everyone reads.

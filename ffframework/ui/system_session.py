@@ -272,9 +272,8 @@ class SystemSession(LiveSession):
 
     @torch.no_grad()
     def _render_labels(self, depth: torch.Tensor, pose: torch.Tensor, intr: Any) -> np.ndarray:
-        from ffframework.labels.segment import keyframe_feature_mean, refit_head
+        from ffframework.labels.segment import refit_head
         from ffframework.plugins import registry
-        from ffframework.plugins.settings import config_value
 
         st = self.system.state
         scene, renderer, _ = st.snapshot_map()
@@ -290,9 +289,7 @@ class SystemSession(LiveSession):
         head = registry.build_by_name(
             "label_head", self.head_name, feature_dim=int(self.system.renderer.feature_dim)
         )
-        centre = config_value(getattr(self.system, "cfg", None), "segmentation.centre")
-        mean = keyframe_feature_mean(view) if str(centre) in ("map", "all") else None
-        refit_head(head, view, centre=mean)
+        refit_head(head, view)
         return render_overlay_labels(
             head, scene, renderer, intr, pose, st.near, st.far, depth, self.overlay_width
         )

@@ -136,6 +136,5 @@ def test_readout_settings_fill_a_missing_key_with_the_schema_default() -> None:
         "band_samples": seg.band_samples,
         "band": seg.band,
         "hole_stride": seg.hole_stride,
-        "centre": seg.centre,
     }
     assert got == want

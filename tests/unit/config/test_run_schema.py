@@ -248,7 +248,6 @@ def test_the_paper_preset_restores_the_published_configuration(run_cfg):
     assert (paper.encoder.tessellation, paper.encoder.num_freqs) == (2, 10)
     assert paper.features_every == 1
     assert (paper.segmentation.readout, paper.segmentation.holes) == ("full", "map")
-    assert paper.segmentation.centre == "none"
     # a command-line value still wins over the preset, and eval takes it too
     assert compose_config("run", ["preset=paper", "scene.hidden_dim=64"]).scene.hidden_dim == 64
     assert compose_config("eval", ["preset=paper"]).scene.hidden_dim == 256

@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from ffframework.eval.frames import EvalFrames
-from ffframework.eval.runner import _hole_filler, _MapSnapshot, _readout, readout_settings
+from ffframework.eval.runner import _MapSnapshot, _readout, readout_settings
 from ffframework.interfaces import FieldOutput, Frame, FrontEnd, Intrinsics, SceneNetwork
 from ffframework.labels.heads import FeatureNNHead
 from ffframework.labels.segment import refit_head
@@ -102,22 +102,6 @@ def test_readout_settings_carry_holes_and_anchors():
     cfg = {"segmentation": {"readout": "fast", "band_samples": 2, "band": None, "hole_stride": 8}}
     cfg["segmentation"].update(anchors="auto", holes="front_end")
     got = readout_settings(cfg)
-    assert got["holes"] == "front_end" and got["anchors"] == "auto" and got["centre"] == "none"
-    cfg["segmentation"]["centre"] = "all"
-    assert readout_settings(cfg)["centre"] == "all"
+    assert got["holes"] == "front_end" and got["anchors"] == "auto" and "centre" not in got
     assert got["readout"] == "fast" and got["band_samples"] == 2 and got["hole_stride"] == 8
     assert readout_settings({}) == {}
-
-
-def test_centred_holes_compare_features_less_the_keyframes_mean():
-    system, rgb = _system()
-    raw, centred = _hole_filler(system), _hole_filler(system, centre=True)
-    assert raw.centre is None
-    mean = torch.tensor([0.5, 0.5, 0.0, 0.0, 0.0, 0.0])  # half the cells e0, half e1
-    torch.testing.assert_close(centred.centre, mean)
-    torch.testing.assert_close(centred.anchors, raw.anchors - mean)
-    # centring keeps the left/right split of this front-end (away from the split itself):
-    # class 0 ("left") on the left, 1 ("right") on the right, with and without the centre
-    for fill in (raw, centred):
-        labels = fill.predict(rgb)
-        assert bool((labels[:, :6] == 0).all()) and bool((labels[:, 10:] == 1).all())

@@ -11,7 +11,6 @@ from ffframework.interfaces import FieldOutput, Frame, Intrinsics, SceneNetwork
 from ffframework.labels.heads import FeatureCosineHead, FeatureNNHead, SemanticMLPHead
 from ffframework.labels.segment import (
     classify_view,
-    keyframe_feature_mean,
     refit_head,
     render_clicks,
     segment_view,
@@ -146,25 +145,3 @@ def test_click_anchors_from_the_front_end_where_the_click_has_no_depth(field):
     torch.testing.assert_close(head.anchors, two_d)
     with pytest.raises(ValueError, match="anchors must be one of"):
         render_clicks(with_feats, anchors="2d")
-
-
-def test_centred_refit_subtracts_the_keyframes_mean_feature(field):
-    state, kf = field
-    g = torch.Generator().manual_seed(0)
-    maps = [torch.randn(6, 3, 4, generator=g) + 2.0, torch.randn(6, 5, 2, generator=g)]
-    kfs = [SimpleNamespace(features=m.half()) for m in maps] + [SimpleNamespace(features=None)]
-    centred = SimpleNamespace(**vars(state), keyframe_list=lambda: kfs)
-    mean = keyframe_feature_mean(centred)
-    cells = torch.cat([m.half().float().flatten(1) for m in maps], 1)  # every cell counts once
-    torch.testing.assert_close(mean, cells.mean(1))
-    assert keyframe_feature_mean(SimpleNamespace(keyframe_list=lambda: kfs[2:])) is None
-
-    head, raw = FeatureNNHead(6), FeatureNNHead(6)
-    refit_head(head, centred, centre=mean)
-    refit_head(raw, centred)
-    assert raw.centre is None
-    torch.testing.assert_close(head.centre, mean)
-    torch.testing.assert_close(head.anchors, raw.anchors - mean)
-    refit_head(head, centred)  # off again: back to the raw features
-    assert head.centre is None
-    torch.testing.assert_close(head.anchors, raw.anchors)

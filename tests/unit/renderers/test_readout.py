@@ -64,7 +64,7 @@ def _view(seed: int):
     return scene, renderer, pose, depth
 
 
-def _heads(scene, renderer, pose, depth, seed, centre=None):
+def _heads(scene, renderer, pose, depth, seed):
     """Feature and semantic heads fitted on the full render of a few pixels."""
     g = torch.Generator().manual_seed(seed)
     ref = as_render_output(render_frame(renderer, scene, INTR, pose, 0.1, 4.0, depth=depth))
@@ -82,7 +82,6 @@ def _heads(scene, renderer, pose, depth, seed, centre=None):
     for h in heads.values():
         for name in "abc":
             h.add_class(name)
-        h.centre = centre
         h.fit(click, labels)
     return heads
 
@@ -170,19 +169,14 @@ def test_no_depth_all_holes_and_latent_only():
     assert float(far["acc"].min()) > 0.99
 
 
-@pytest.mark.parametrize("centred", [False, True], ids=["raw", "centred"])
-def test_latent_classifier_is_the_head_on_decoded_features(centred):
+def test_latent_classifier_is_the_head_on_decoded_features():
     scene, renderer, pose, depth = _view(TEST_SEED)
     ref = as_render_output(render_frame(renderer, scene, INTR, pose, 0.1, 4.0, depth=depth))
-    centre = ref.feature.mean(0) if centred else None  # the view's mean decoded feature
-    heads = _heads(scene, renderer, pose, depth, TEST_SEED, centre)
+    heads = _heads(scene, renderer, pose, depth, TEST_SEED)
     for name in ("nn", "cos"):
         fold = latent_classifier(heads[name], renderer)
         assert fold is not None
         assert_labels_agree(fold(ref.latent), heads[name].predict(ref))
-    if centred:  # the centre changes the labels (so the fold's offset was exercised)
-        raw = _heads(scene, renderer, pose, depth, TEST_SEED)["nn"].predict(ref)
-        assert label_agreement(raw, heads["nn"].predict(ref)) < 0.99
     assert latent_classifier(heads["sem"], renderer) is None
     assert latent_classifier(FeatureNNHead(24), renderer)(ref.latent).eq(-1).all()
 
