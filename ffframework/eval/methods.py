@@ -216,26 +216,8 @@ def run_methods(
         if kinds:
             if frontend is None:
                 frontend = registry.build("frontend", registry.config_for("frontend", fe))
-            dev = str(option(cfg, "device", "cpu"))
-            # one front-end pass over the scored frames feeds the raw and the centred one
-            centres = [k == "feature_knn_2d_centred" for k in kinds]
-            knn = run_knn_2d_variants(
-                frontend, dataset, clicks.clicks, frames, clicks.classes, dev, centres
-            )
-            if clicks.split is not None:
-                before = run_knn_2d_variants(
-                    frontend,
-                    dataset,
-                    clicks.coverage_clicks,
-                    frames,
-                    clicks.coverage_classes,
-                    dev,
-                    centres,
-                )
-                for c in centres:
-                    knn[c].snapshots["before_part"] = before[c].preds
-            for kind, c in zip(kinds, centres, strict=True):
-                runs[method_name(kind, fe)] = knn[c]
+            for kind, run in _knn_2d_runs(cfg, frontend, dataset, clicks, frames, kinds).items():
+                runs[method_name(kind, fe)] = run
         if "voxel_fusion" in methods:
             if frontend is None:
                 frontend = registry.build("frontend", registry.config_for("frontend", fe))
@@ -254,8 +236,58 @@ def run_methods(
                 device=str(option(cfg, "device", "cpu")),
             )
         del system, frontend  # free this front-end's map before the next one is built
-    # The feature-free baselines: the same system with the front-end off, read out by the
-    # semantic head trained from the clicks alone.
+    runs.update(_feature_free_runs(cfg, dataset, clicks, frames, methods, scene, log))
+    return runs
+
+
+def _knn_2d_runs(
+    cfg: Any,
+    frontend: Any,
+    dataset: Sequence,
+    clicks: SceneClicks,
+    frames: EvalFrames,
+    kinds: Sequence[str],
+) -> dict[str, MethodRun]:
+    """``feature_knn_2d`` and/or ``feature_knn_2d_centred`` from one front-end pass.
+
+    With a part split the baseline also runs with the coverage clicks only (its
+    ``before_part`` snapshot).
+    """
+    dev = str(option(cfg, "device", "cpu"))
+    centres = [k == "feature_knn_2d_centred" for k in kinds]
+    knn = run_knn_2d_variants(
+        frontend, dataset, clicks.clicks, frames, clicks.classes, dev, centres
+    )
+    if clicks.split is not None:
+        before = run_knn_2d_variants(
+            frontend,
+            dataset,
+            clicks.coverage_clicks,
+            frames,
+            clicks.coverage_classes,
+            dev,
+            centres,
+        )
+        for c in centres:
+            knn[c].snapshots["before_part"] = before[c].preds
+    return {kind: knn[c] for kind, c in zip(kinds, centres, strict=True)}
+
+
+def _feature_free_runs(
+    cfg: Any,
+    dataset: Sequence,
+    clicks: SceneClicks,
+    frames: EvalFrames,
+    methods: Sequence[str],
+    scene: str,
+    log: Callable[[str], Any],
+) -> dict[str, MethodRun]:
+    """The feature-free baselines requested in ``methods`` (``ilabel``, ``no_features``).
+
+    The same system with the front-end off (``ilabel``: colour on), read out by the
+    semantic head trained from the clicks alone.
+    """
+    ev = option(cfg, "eval", {})
     feature_free = {
         "ilabel": (
             "features off, colour on",
@@ -263,6 +295,7 @@ def run_methods(
         ),
         "no_features": ("features off, colour off", NO_FEATURES_OVERRIDES),
     }
+    runs: dict[str, MethodRun] = {}
     for name, (what, overrides) in feature_free.items():
         if name not in methods:
             continue
@@ -277,7 +310,7 @@ def run_methods(
             overrides=overrides,
             schedule_at=clicks.schedule_at,
             snapshot_before=clicks.snapshot_before,
-            chunk=chunk,
+            chunk=int(option(ev, "chunk", 4096)),
             description=f"eval {scene}: {name}",
         )
         runs[name] = heads["semantic_mlp"]

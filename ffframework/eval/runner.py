@@ -359,34 +359,15 @@ def run_fused(
     )
     run_s = time.perf_counter() - t0
     t1 = time.perf_counter()
-    preds = (
-        readout_heads(system, head_objs, frames, dataset.intrinsics, chunk, readout)
-        if head_objs
-        else {}
+    preds = _final_predictions(
+        system, head_objs, frames, dataset.intrinsics, chunk, readout, queries, text_threshold
     )
-    if queries != "clicks":
-        from ffframework.eval.text_queries import text_readout
-
-        preds["text"] = text_readout(system, frames, dataset.intrinsics, text_threshold, chunk)
     snap_preds = {
         label: _readout(system, sn, frames, dataset.intrinsics, chunk, readout)
         for label, sn in snapshots.items()
     }
     read_s = time.perf_counter() - t1
-    metrics = system.metrics()
-    metrics.pop("events", None)
-    info = {
-        "system": {
-            k2: metrics[k2]
-            for k2 in ("frames", "keyframes", "ate_rmse_m", "mapping_steps", "feature_dim")
-            if k2 in metrics
-        },
-        "classes": list(system.state.class_names),
-        "clicks_accepted": len(system.state.clicks),
-        "clicks_rejected": rejected,
-        "run_s": round(run_s, 2),
-        "readout_s": round(read_s, 2),
-    }
+    info = _run_info(system, rejected, run_s, read_s)
     out = {}
     for name in preds:
         out[name] = MethodRun(
@@ -396,6 +377,42 @@ def run_fused(
             {label: snap[name] for label, snap in snap_preds.items() if name in snap},
         )
     return out, system
+
+
+def _final_predictions(
+    system: Any,
+    heads: Mapping[str, Any],
+    frames: EvalFrames,
+    intrinsics: Any,
+    chunk: int,
+    readout: Mapping[str, Any],
+    queries: str,
+    text_threshold: float,
+) -> dict[str, dict[int, np.ndarray]]:
+    """Head name (and ``text`` unless ``queries`` is ``clicks``) -> the scored frames' labels."""
+    preds = readout_heads(system, heads, frames, intrinsics, chunk, readout) if heads else {}
+    if queries != "clicks":
+        from ffframework.eval.text_queries import text_readout
+
+        preds["text"] = text_readout(system, frames, intrinsics, text_threshold, chunk)
+    return preds
+
+
+def _run_info(system: Any, rejected: list[str], run_s: float, read_s: float) -> dict[str, Any]:
+    """What a fused run reports beside its predictions: the system's counts, the clicks, times."""
+    metrics = system.metrics()
+    return {
+        "system": {
+            k: metrics[k]
+            for k in ("frames", "keyframes", "ate_rmse_m", "mapping_steps", "feature_dim")
+            if k in metrics
+        },
+        "classes": list(system.state.class_names),
+        "clicks_accepted": len(system.state.clicks),
+        "clicks_rejected": rejected,
+        "run_s": round(run_s, 2),
+        "readout_s": round(read_s, 2),
+    }
 
 
 def run_knn_2d_variants(
