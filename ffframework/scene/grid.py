@@ -31,6 +31,7 @@ from torch import Tensor, nn
 
 from ffframework.encoders.hash_grid import HashGridEncoder
 from ffframework.interfaces import FieldOutput, SceneNetwork
+from ffframework.scene.field_heads import FieldHeads
 from ffframework.scene.specs import GridFieldConfig
 
 #: The grid scene's defaults, stated once (the option's config dataclass).
@@ -40,7 +41,7 @@ _DEFAULTS = GridFieldConfig()
 MAX_DECODER_WIDTH = 64
 
 
-class GridField(SceneNetwork):
+class GridField(FieldHeads, SceneNetwork):
     """Hash-grid field ``p -> (rho, f, s[, c])`` with a tiny decoder (see module doc).
 
     Args:
@@ -69,6 +70,8 @@ class GridField(SceneNetwork):
         >>> out.density.shape, out.latent.shape
         (torch.Size([4, 5]), torch.Size([4, 5, 16]))
     """
+
+    heads_name = "grid"
 
     #: The grid is the encoding: :func:`ffframework.assembly.build_map` builds no encoder.
     takes_encoder = False
@@ -107,7 +110,6 @@ class GridField(SceneNetwork):
         self.max_classes = int(max_classes)
         self.has_colour = bool(colour)
         self.grid_lr_scale = float(grid_lr_scale)
-        self.identity_latent = self.latent_dim > 0 and self.latent_dim == self.hidden_dim
         seed_value = 0 if seed is None else int(seed)
         self.grid = HashGridEncoder(
             scale=scale,
@@ -125,18 +127,12 @@ class GridField(SceneNetwork):
             self.layers = nn.ModuleList(
                 nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:], strict=True)
             )
-            self._n_latent_rows = 0 if self.identity_latent else self.latent_dim
-            self.head = nn.Linear(self.hidden_dim, 1 + self._n_latent_rows + (3 if colour else 0))
+            self._build_heads(self.hidden_dim)
             # At the start the grid's features are near zero, so every point reads the same
             # decoder output: a density bias of 1 makes that a thin fog (1 per metre) rather
             # than, with one unlucky draw, zero everywhere (a dead ReLU, no gradient at all).
             with torch.no_grad():
                 self.head.bias[0] = 1.0
-            sem = nn.Linear(self.hidden_dim, self.max_classes) if self.max_classes else None
-            self.sem_weight = nn.Parameter(
-                sem.weight.detach().clone() if sem else torch.zeros(0, self.hidden_dim)
-            )
-            self.sem_bias = nn.Parameter(sem.bias.detach().clone() if sem else torch.zeros(0))
 
     # ------------------------------------------------------------------ forward
 
@@ -161,27 +157,7 @@ class GridField(SceneNetwork):
         x = self.decoder_input(points)
         for layer in self.layers:
             x = F.relu(layer(x))
-        n_lat = self._n_latent_rows if with_latent else 0
-        w, b = self.head.weight, self.head.bias
-        if n_lat == 0 and self._n_latent_rows:  # drop the linear latent rows
-            w = torch.cat([w[:1], w[1 + self._n_latent_rows :]], dim=0)
-            b = torch.cat([b[:1], b[1 + self._n_latent_rows :]], dim=0)
-        c = self.num_classes
-        if c:
-            w = torch.cat([w, self.sem_weight[:c]], dim=0)
-            b = torch.cat([b, self.sem_bias[:c]], dim=0)
-        out = F.linear(x, w, b).reshape(*lead, -1)  # every head in one matmul
-        density = F.relu(out[..., 0])
-        col = 1 + n_lat
-        latent = None
-        if with_latent and self.latent_dim:
-            latent = x.reshape(*lead, -1) if self.identity_latent else out[..., 1:col]
-        colour = None
-        if self.has_colour:
-            colour = torch.sigmoid(out[..., col : col + 3])
-            col += 3
-        semantics = out[..., col : col + c] if c else None
-        return FieldOutput(density=density, latent=latent, semantics=semantics, colour=colour)
+        return self._field_output(x.reshape(*lead, -1), with_latent)
 
     # ------------------------------------------------------------------ training
 
@@ -194,34 +170,6 @@ class GridField(SceneNetwork):
             {"params": grid, "lr": float(lr) * self.grid_lr_scale, "name": "grid"},
             {"params": rest, "lr": float(lr), "name": "decoder"},
         ]
-
-    def semantic_parameters(self) -> list[nn.Parameter]:
-        """``sem_weight`` and ``sem_bias``: the semantic head ``ffusion label`` trains."""
-        return [self.sem_weight, self.sem_bias]
-
-    def add_class(self) -> int:
-        """Activate one more semantic logit; existing logits are unchanged.
-
-        Raises:
-            RuntimeError: The head is full (``max_classes`` reached).
-        """
-        if self.num_classes >= self.max_classes:
-            raise RuntimeError(
-                f"grid: semantic head is full ({self.max_classes} classes); "
-                "build the scene with a larger max_classes"
-            )
-        self.num_classes += 1
-        return self.num_classes - 1
-
-    # ------------------------------------------------------------------ size
-
-    def param_count(self) -> int:
-        """Number of parameters (grid included, reserved semantic rows included)."""
-        return sum(p.numel() for p in self.parameters())
-
-    def param_bytes(self) -> int:
-        """Bytes of all parameters."""
-        return sum(p.numel() * p.element_size() for p in self.parameters())
 
     def extra_repr(self) -> str:  # noqa: D102 - nn.Module hook
         return (

@@ -32,13 +32,14 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from ffframework.interfaces import Encoder, FieldOutput, SceneNetwork
+from ffframework.scene.field_heads import FieldHeads
 from ffframework.scene.specs import ImapMLPConfig
 
 #: The scene settings' defaults, stated once (the option's config dataclass).
 _DEFAULTS = ImapMLPConfig()
 
 
-class ImapMLP(SceneNetwork):
+class ImapMLP(FieldHeads, SceneNetwork):
     """The map MLP ``M_theta: p -> (rho, f, s[, c])``.
 
     Args:
@@ -64,6 +65,8 @@ class ImapMLP(SceneNetwork):
         >>> out.density.shape, out.latent.shape, out.semantics
         (torch.Size([4, 5]), torch.Size([4, 5, 8]), None)
     """
+
+    heads_name = "imap_mlp"
 
     #: Renderers may call ``forward(points, with_latent=False)`` to skip the feature head.
     accepts_with_latent = True
@@ -104,7 +107,6 @@ class ImapMLP(SceneNetwork):
         self.max_classes = int(max_classes)
         self.skip_layers = skips
         self.has_colour = bool(colour)
-        self.identity_latent = self.latent_dim > 0 and self.latent_dim == self.hidden_dim
         enc_dim = int(encoder.out_dim)
         fork = torch.random.fork_rng(devices=[]) if seed is not None else _NullContext()
         with fork:
@@ -116,14 +118,7 @@ class ImapMLP(SceneNetwork):
                 )
                 for i in range(num_layers)
             )
-            # fused head: [density (1) | linear latent (F or 0) | colour (3 or 0)]
-            self._n_latent_rows = 0 if self.identity_latent else self.latent_dim
-            self.head = nn.Linear(hidden_dim, 1 + self._n_latent_rows + (3 if colour else 0))
-            sem = nn.Linear(hidden_dim, self.max_classes) if self.max_classes else None
-            self.sem_weight = nn.Parameter(
-                sem.weight.detach().clone() if sem else torch.zeros(0, hidden_dim)
-            )
-            self.sem_bias = nn.Parameter(sem.bias.detach().clone() if sem else torch.zeros(0))
+            self._build_heads(self.hidden_dim)
 
     # ------------------------------------------------------------------ forward
 
@@ -165,67 +160,9 @@ class ImapMLP(SceneNetwork):
             :class:`FieldOutput` with ``density (...)``, ``latent (..., F)`` or None,
             ``semantics (..., C)`` or None, ``colour (..., 3)`` or None.
         """
-        x = self.trunk(points)
-        c = self.num_classes
-        n_lat = self._n_latent_rows if with_latent else 0
-        w, b = self.head.weight, self.head.bias
-        if n_lat == 0 and self._n_latent_rows:  # drop the linear latent rows
-            keep = torch.cat(
-                [
-                    torch.arange(1, device=w.device),
-                    torch.arange(1 + self._n_latent_rows, w.shape[0], device=w.device),
-                ]
-            )
-            w, b = w[keep], b[keep]
-        if c:
-            w = torch.cat([w, self.sem_weight[:c]], dim=0)
-            b = torch.cat([b, self.sem_bias[:c]], dim=0)
-        out = F.linear(x, w, b)  # one matmul for every head
-        raw_density = out[..., 0]
-        density = F.relu(raw_density)
-        col = 1 + n_lat
-        latent = None
-        if with_latent and self.latent_dim:
-            latent = x if self.identity_latent else out[..., 1:col]
-        colour = None
-        if self.has_colour:
-            colour = torch.sigmoid(out[..., col : col + 3])
-            col += 3
-        semantics = out[..., col : col + c] if c else None
-        return FieldOutput(density=density, latent=latent, semantics=semantics, colour=colour)
-
-    # ------------------------------------------------------------------ classes
-
-    def add_class(self) -> int:
-        """Activate one more semantic logit; existing logits are unchanged.
-
-        Returns:
-            The new class index.
-
-        Raises:
-            RuntimeError: The head is full (``max_classes`` reached).
-        """
-        if self.num_classes >= self.max_classes:
-            raise RuntimeError(
-                f"imap_mlp: semantic head is full ({self.max_classes} classes); "
-                "build the scene with a larger max_classes"
-            )
-        self.num_classes += 1
-        return self.num_classes - 1
-
-    def semantic_parameters(self) -> list[nn.Parameter]:
-        """``sem_weight`` and ``sem_bias``: the semantic head ``ffusion label`` trains."""
-        return [self.sem_weight, self.sem_bias]
+        return self._field_output(self.trunk(points), with_latent)
 
     # ------------------------------------------------------------------ size
-
-    def param_count(self) -> int:
-        """Number of parameters (encoder included, reserved semantic rows included)."""
-        return sum(p.numel() for p in self.parameters())
-
-    def param_bytes(self) -> int:
-        """Bytes of all parameters."""
-        return sum(p.numel() * p.element_size() for p in self.parameters())
 
     def matmul_flops_per_point(self, with_latent: bool = True) -> int:
         """Multiply-add FLOPs (``2 * in * out`` per linear layer) of one forward point.
