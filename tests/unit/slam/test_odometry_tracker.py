@@ -387,16 +387,23 @@ def test_relocalising_from_a_keyframe_tracks_against_that_keyframe(office):
     assert _point_error(office[1], res.pose) < _point_error(office[1], office[0].pose_gt)
 
 
-def test_restart_from_the_previous_pose_when_the_prediction_fails(office):
-    # the two previous poses say the camera moved 1 m in one frame, so the constant
-    # velocity prediction lies 1 m off; the frame itself is next to the previous pose
+def _state_predicting_off(office, dx: float):
+    """The state after frame 0, its previous pose ``dx`` metres off along x: the constant
+    velocity prediction for frame 1 then lies about ``dx`` off, the previous pose is right."""
     st = _state(office)
     pose0 = office[0].pose_gt.to(torch.float32)
     away = pose0.clone()
-    away[:3, 3] += torch.tensor([1.0, 0.0, 0.0])
+    away[:3, 3] += torch.tensor([dx, 0.0, 0.0])
     st.poses.clear()
     st.set_pose(-1, away, office[0].timestamp - 1 / 30)
     st.set_pose(0, pose0, office[0].timestamp)
+    return st
+
+
+def test_restart_from_the_previous_pose_when_the_prediction_fails(office):
+    # the two previous poses say the camera moved 1 m in one frame, so the constant
+    # velocity prediction lies 1 m off; the frame itself is next to the previous pose
+    st = _state_predicting_off(office, 1.0)
     frame = office[1]
     # measured: from the prediction the odometry ends 1.04 m off with 0.28 of the pixels
     # inliers (0.71 from the previous pose); min_fitness 0.4 makes that a failure
@@ -421,13 +428,7 @@ def test_multi_start_keeps_the_start_with_more_inliers(office):
     # with 10 iterations at the coarsest level a prediction 20 cm off converges silently to a
     # pose 13 cm off (measured; fitness 0.53 against 0.71 from the previous pose):
     # multi_start tracks from both and keeps the better
-    st = _state(office)
-    pose0 = office[0].pose_gt.to(torch.float32)
-    away = pose0.clone()
-    away[:3, 3] += torch.tensor([0.2, 0.0, 0.0])
-    st.poses.clear()
-    st.set_pose(-1, away, office[0].timestamp - 1 / 30)
-    st.set_pose(0, pose0, office[0].timestamp)
+    st = _state_predicting_off(office, 0.2)
     frame = office[1]
     kw = {"reference": "keyframe", "pyramid_iterations": [10, 5, 3], "restart": False}
     plain = _odometry(**kw).track(frame, st)
