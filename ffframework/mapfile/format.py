@@ -221,10 +221,30 @@ def _weights(path: Path, value: Any, where: str) -> None:
 def validate_payload(data: Mapping[str, Any], path: str | os.PathLike[str] = "map") -> None:
     """Check the fields of a loaded map: types, shapes, finite tensors.
 
+    The sections are checked in a fixed order, so the same file always names the same
+    problem.
+
     Raises:
         MapFormatError: The first problem found, named.
     """
     path = Path(path)
+    _check_required(path, data)
+    _check_model(path, data)
+    clicks = _list(path, data["clicks"], "clicks")
+    _check_counters(path, data["counters"])
+    for i, kf in enumerate(_list(path, data["keyframes"], "keyframes")):
+        _keyframe(path, kf, f"keyframe {i}")
+    _check_trajectory(path, data["trajectory"])
+    _check_gt_poses(path, data.get("gt_poses", {}))
+    pending = _list(path, data.get("pending_clicks", []), "pending_clicks")
+    _check_clicks(path, clicks, pending)
+    _check_lost_reasons(path, data.get("lost_reasons", {}))
+    _check_skipped_frames(path, data.get("skipped_frames", []))
+    _check_components(path, data.get("components"))
+
+
+def _check_required(path: Path, data: Mapping[str, Any]) -> None:
+    """Every field a map must hold is there."""
     required = (
         "config", "scene", "renderer", "feature_dim", "scene_feature_dim", "num_classes",
         "class_names", "clicks", "keyframes", "trajectory", "next_frame", "counters",
@@ -232,6 +252,10 @@ def validate_payload(data: Mapping[str, Any], path: str | os.PathLike[str] = "ma
     missing = [k for k in required if k not in data]
     if missing:
         raise _fail(path, f"missing map fields {missing}")
+
+
+def _check_model(path: Path, data: Mapping[str, Any]) -> None:
+    """The config text, the weights, the feature sizes, the frame counter and the classes."""
     if not isinstance(data["config"], str | Mapping):
         raise _fail(path, "config must be text")
     _weights(path, data["scene"], "scene weights")
@@ -246,19 +270,25 @@ def validate_payload(data: Mapping[str, Any], path: str | os.PathLike[str] = "ma
     names = data["class_names"]
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         raise _fail(path, "class_names must be a list of strings")
-    clicks = data["clicks"]
-    if not isinstance(clicks, list):
-        raise _fail(path, "clicks must be a list")
-    if not isinstance(data["counters"], Mapping) or not all(
-        isinstance(k, str) and _is_int(v) for k, v in data["counters"].items()
+
+
+def _list(path: Path, value: Any, name: str) -> list:
+    """``value`` itself when it is a list."""
+    if not isinstance(value, list):
+        raise _fail(path, f"{name} must be a list")
+    return value
+
+
+def _check_counters(path: Path, counters: Any) -> None:
+    """The run's counters: names to integers."""
+    if not isinstance(counters, Mapping) or not all(
+        isinstance(k, str) and _is_int(v) for k, v in counters.items()
     ):
         raise _fail(path, "counters must map names to integers")
-    kfs = data["keyframes"]
-    if not isinstance(kfs, list):
-        raise _fail(path, "keyframes must be a list")
-    for i, kf in enumerate(kfs):
-        _keyframe(path, kf, f"keyframe {i}")
-    traj = data["trajectory"]
+
+
+def _check_trajectory(path: Path, traj: Any) -> None:
+    """Frames, timestamps, ``(N, 4, 4)`` finite poses and good flags, all of one length."""
     if not isinstance(traj, Mapping) or not {"frames", "timestamps", "poses", "good"} <= set(traj):
         raise _fail(path, "trajectory must hold frames, timestamps, poses and good")
     frames, ts, poses, good = traj["frames"], traj["timestamps"], traj["poses"], traj["good"]
@@ -269,22 +299,24 @@ def validate_payload(data: Mapping[str, Any], path: str | os.PathLike[str] = "ma
     if not isinstance(good, list) or not all(isinstance(g, bool) for g in good):
         raise _fail(path, "trajectory good must be a list of booleans")
     n = len(frames)
-    if isinstance(poses, torch.Tensor) and n == 0 and poses.numel() == 0:
-        pass
-    else:
+    if not (isinstance(poses, torch.Tensor) and n == 0 and poses.numel() == 0):
         _tensor(path, poses, "trajectory poses", 3)
         if tuple(poses.shape) != (n, 4, 4):
             raise _fail(path, f"trajectory poses have shape {tuple(poses.shape)} for {n} frames")
     if len(ts) != n or len(good) != n:
         raise _fail(path, f"trajectory has {n} frames but {len(ts)} timestamps, {len(good)} flags")
-    gt = data.get("gt_poses", {})
+
+
+def _check_gt_poses(path: Path, gt: Any) -> None:
+    """Ground-truth poses by frame index (``(4, 4)``, NaN allowed for unknown ones)."""
     if not isinstance(gt, Mapping) or not all(_is_int(k) for k in gt):
         raise _fail(path, "gt_poses must map frame indices to poses")
     for k, v in gt.items():
         _pose(path, v, f"ground-truth pose of frame {k}", finite=False)
-    pending = data.get("pending_clicks", [])
-    if not isinstance(pending, list):
-        raise _fail(path, "pending_clicks must be a list")
+
+
+def _check_clicks(path: Path, clicks: list, pending: list) -> None:
+    """Every click and pending click is ``{frame: int, u, v: finite numbers, class: str}``."""
     for i, c in enumerate([*clicks, *pending]):
         ok = (
             isinstance(c, Mapping)
@@ -300,12 +332,18 @@ def validate_payload(data: Mapping[str, Any], path: str | os.PathLike[str] = "ma
             raise _fail(
                 path, f"{kind} {i} must be {{frame: int, u, v: finite numbers, class: str}}"
             )
-    lost = data.get("lost_reasons", {})
+
+
+def _check_lost_reasons(path: Path, lost: Any) -> None:
+    """Why tracking was lost, by frame index."""
     if not isinstance(lost, Mapping) or not all(
         _is_int(k) and isinstance(v, str) for k, v in lost.items()
     ):
         raise _fail(path, "lost_reasons must map frame indices to text")
-    skipped = data.get("skipped_frames", [])
+
+
+def _check_skipped_frames(path: Path, skipped: Any) -> None:
+    """The frames the run skipped: ``{frame: int, file: str or None, reason: str}`` each."""
     if not isinstance(skipped, list) or not all(
         isinstance(s, Mapping)
         and _is_int(s.get("frame"))
@@ -314,21 +352,26 @@ def validate_payload(data: Mapping[str, Any], path: str | os.PathLike[str] = "ma
         for s in skipped
     ):
         raise _fail(path, "skipped_frames must be a list of {frame: int, file, reason: str}")
-    comps = data.get("components")
-    if comps is not None:
-        if not isinstance(comps, Mapping):
-            raise _fail(path, "components must be a mapping")
-        for group, entry in comps.items():
-            if (
-                not isinstance(group, str)
-                or not isinstance(entry, Mapping)
-                or not (entry.get("option") is None or isinstance(entry.get("option"), str))
-                or not isinstance(entry.get("config"), Mapping)
-            ):
-                raise _fail(path, f"component {group!r} must be {{option: name, config: mapping}}")
+
+
+def _check_components(path: Path, comps: Any) -> None:
+    """The registered option and settings of each component group (absent in old maps)."""
+    if comps is None:
+        return
+    if not isinstance(comps, Mapping):
+        raise _fail(path, "components must be a mapping")
+    for group, entry in comps.items():
+        if (
+            not isinstance(group, str)
+            or not isinstance(entry, Mapping)
+            or not (entry.get("option") is None or isinstance(entry.get("option"), str))
+            or not isinstance(entry.get("config"), Mapping)
+        ):
+            raise _fail(path, f"component {group!r} must be {{option: name, config: mapping}}")
 
 
 def _keyframe(path: Path, kf: Any, where: str) -> None:
+    """One keyframe: ids, camera, depth and colour of the camera's size, finite pose, flags."""
     keys = {"id", "frame_index", "timestamp", "intrinsics", "rgb", "depth", "pose", "fixed"}
     if not isinstance(kf, Mapping) or not keys <= set(kf):
         raise _fail(path, f"{where} must hold {sorted(keys)}")
