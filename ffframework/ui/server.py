@@ -456,6 +456,21 @@ def create_app(
     closing = closing or threading.Event()
     app = FastAPI(title="ffusion live labelling", docs_url=None, redoc_url=None, openapi_url=None)
     page = (STATIC_DIR / "index.html").read_text(encoding="utf-8")
+    _add_error_handlers(app)
+    _add_page_route(app, page)
+    _add_state_routes(app, session, event_interval_s, closing)
+    _add_view_routes(app, session)
+    _add_labelling_routes(app, session)
+    _add_output_routes(app, session)
+    return RequestGuard(app, token, hosts, max_body_bytes)
+
+
+def _add_error_handlers(app: FastAPI) -> None:
+    """Every error becomes a JSON ``{"detail": one line}`` with its status code.
+
+    Session errors keep their status, invalid requests are 422 with the fields named,
+    HTTP errors keep theirs, and anything else is a 500 naming the exception.
+    """
 
     @app.exception_handler(SessionError)
     async def session_error(_: Request, exc: SessionError):
@@ -476,9 +491,26 @@ def create_app(
             {"detail": f"internal error: {type(exc).__name__}: {exc}"[:500]}, status_code=500
         )
 
+
+def _add_page_route(app: FastAPI, page: str) -> None:
+    """``GET /``: the labelling page (HTML text ``page``), never cached."""
+
     @app.get("/", response_class=HTMLResponse)
     def index() -> HTMLResponse:
         return HTMLResponse(page, headers={"Cache-Control": "no-store"})
+
+
+def _add_state_routes(
+    app: FastAPI, session: LiveSession, event_interval_s: float, closing: threading.Event
+) -> None:
+    """``GET /api/state`` (the session's state once) and ``GET /api/events`` (its changes).
+
+    Args:
+        app: The app to add the routes to.
+        session: Whose state is served.
+        event_interval_s: Period of the server-sent events (a keep-alive when unchanged).
+        closing: Set when the server shuts down; open event streams then end.
+    """
 
     @app.get("/api/state")
     async def state() -> JSONResponse:  # cheap: answered on the event loop, never queued
@@ -501,6 +533,10 @@ def create_app(
             stream(), media_type="text/event-stream", headers={"Cache-Control": "no-store"}
         )
 
+
+def _add_view_routes(app: FastAPI, session: LiveSession) -> None:
+    """``GET /api/image/{rgb,overlay}.png`` and ``GET /api/segmentation`` of a keyframe."""
+
     @app.get("/api/image/{which}.png")
     def image(which: str, keyframe: int | None = Query(default=None)) -> Response:
         if which not in ("rgb", "overlay"):
@@ -511,6 +547,10 @@ def create_app(
     @app.get("/api/segmentation")
     def segmentation(keyframe: int | None = Query(default=None)) -> dict[str, Any]:
         return {"keyframe": keyframe, "counts": session.segmentation_counts(keyframe)}
+
+
+def _add_labelling_routes(app: FastAPI, session: LiveSession) -> None:
+    """``POST /api/clicks``, ``POST /api/text`` and ``DELETE /api/clicks/last`` (undo)."""
 
     @app.post("/api/clicks")
     def add_click(req: ClickRequest) -> dict[str, Any]:
@@ -525,6 +565,10 @@ def create_app(
     def undo() -> dict[str, Any]:
         return session.undo_click()
 
+
+def _add_output_routes(app: FastAPI, session: LiveSession) -> None:
+    """``POST /api/save`` (the map) and ``POST /api/export`` (the labelled mesh)."""
+
     @app.post("/api/save")
     def save() -> dict[str, str]:
         return {"path": session.save_map()}
@@ -532,8 +576,6 @@ def create_app(
     @app.post("/api/export")
     def export() -> dict[str, str]:
         return {"path": session.export_mesh()}
-
-    return RequestGuard(app, token, hosts, max_body_bytes)
 
 
 class WebUI:
