@@ -129,6 +129,51 @@ def _downscale(img: np.ndarray, factor: int) -> np.ndarray:
     return img if factor <= 1 else img[factor // 2 :: factor, factor // 2 :: factor]
 
 
+def _check_settings(
+    mode: str,
+    *,
+    every_n_frames: int,
+    render_every_n_frames: int,
+    map_every_n_frames: int,
+    render_downscale: int,
+    image_downscale: int,
+    jpeg_quality: int | None,
+    map_kind: str,
+    align_ground_truth: str,
+) -> None:
+    """Refuse settings of :class:`RerunVisualizer` it cannot honour.
+
+    Raises:
+        ValueError: An unknown mode, map kind or alignment, a period or downscale below 1,
+            a negative map period or a JPEG quality outside 1..100 (named).
+    """
+    if mode not in MODES:
+        raise ValueError(
+            f"rerun visualiser: unknown mode {mode!r}; choose one of {', '.join(MODES)}"
+        )
+    for name, val in (
+        ("every_n_frames", every_n_frames),
+        ("render_every_n_frames", render_every_n_frames),
+        ("render_downscale", render_downscale),
+        ("image_downscale", image_downscale),
+    ):
+        if int(val) < 1:
+            raise ValueError(f"rerun visualiser: {name} must be >= 1, got {val}")
+    if map_every_n_frames < 0:
+        raise ValueError(
+            f"rerun visualiser: map_every_n_frames must be >= 0, got {map_every_n_frames}"
+        )
+    if map_kind not in ("points", "mesh"):
+        raise ValueError(f"rerun visualiser: map_kind must be 'points' or 'mesh', got {map_kind!r}")
+    if align_ground_truth not in ("first", "none"):
+        raise ValueError(
+            "rerun visualiser: align_ground_truth must be 'first' or 'none', "
+            f"got {align_ground_truth!r}"
+        )
+    if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
+        raise ValueError(f"rerun visualiser: jpeg_quality must be in 1..100, got {jpeg_quality}")
+
+
 # --------------------------------------------------------------------------- visualiser
 
 
@@ -196,35 +241,17 @@ class RerunVisualizer(Visualizer):
         background: bool = True,
         seed: int = 0,
     ) -> None:
-        if mode not in MODES:
-            raise ValueError(
-                f"rerun visualiser: unknown mode {mode!r}; choose one of {', '.join(MODES)}"
-            )
-        for name, val in (
-            ("every_n_frames", every_n_frames),
-            ("render_every_n_frames", render_every_n_frames),
-            ("render_downscale", render_downscale),
-            ("image_downscale", image_downscale),
-        ):
-            if int(val) < 1:
-                raise ValueError(f"rerun visualiser: {name} must be >= 1, got {val}")
-        if map_every_n_frames < 0:
-            raise ValueError(
-                f"rerun visualiser: map_every_n_frames must be >= 0, got {map_every_n_frames}"
-            )
-        if map_kind not in ("points", "mesh"):
-            raise ValueError(
-                f"rerun visualiser: map_kind must be 'points' or 'mesh', got {map_kind!r}"
-            )
-        if align_ground_truth not in ("first", "none"):
-            raise ValueError(
-                "rerun visualiser: align_ground_truth must be 'first' or 'none', "
-                f"got {align_ground_truth!r}"
-            )
-        if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
-            raise ValueError(
-                f"rerun visualiser: jpeg_quality must be in 1..100, got {jpeg_quality}"
-            )
+        _check_settings(
+            mode,
+            every_n_frames=every_n_frames,
+            render_every_n_frames=render_every_n_frames,
+            map_every_n_frames=map_every_n_frames,
+            render_downscale=render_downscale,
+            image_downscale=image_downscale,
+            jpeg_quality=jpeg_quality,
+            map_kind=map_kind,
+            align_ground_truth=align_ground_truth,
+        )
         self.mode = mode
         self.path = path
         self.application_id = application_id
@@ -248,7 +275,10 @@ class RerunVisualizer(Visualizer):
         self.memory_limit = memory_limit
         self.background = bool(background)
         self.seed = int(seed)
+        self._init_recording_state()
 
+    def _init_recording_state(self) -> None:
+        """The state of a recording not opened yet: no stream, nothing logged, no timings."""
         self.rec: Any = None
         self.output_path: Path | None = None
         self.server_uri: str | None = None
