@@ -39,9 +39,9 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 __all__ = [
     "main",
@@ -172,7 +172,6 @@ def run_case(
     import torch
 
     from ffframework.plugins import registry
-    from ffframework.slam.loop import run_lockstep, run_realtime
     from ffframework.slam.system import build_system
 
     threads = torch.get_num_threads()
@@ -183,45 +182,106 @@ def run_case(
     t0, cpu0 = time.perf_counter(), time.process_time()
     system = build_system(cfg)
     try:
-        stream: Any = dataset
-        if not realtime:
-            run_lockstep(system, dataset, stop=frames, progress=False)
-        else:
-            fps = float(cfg.dataset.fps)
-            if seconds > 0:
-                stream = PingPong(dataset, max(2, int(seconds * fps)), fps)
-            rt = cfg.realtime
-            run_realtime(
-                system,
-                stream,
-                fps=fps,
-                tracking_threads=int(rt.tracking_threads),
-                mapping_threads=int(rt.mapping_threads),
-                stop=None if seconds > 0 else frames,
-                progress=False,
-            )
+        stream = _run_loop(system, dataset, cfg, frames, realtime, seconds)
     finally:
         torch.set_num_threads(threads)
     wall_s = time.perf_counter() - t0
     cpu_s = time.process_time() - cpu0
     m = system.metrics()
-    timings = system.timings
     peak_rss = peak_rss_mb()  # of the run itself, before the fidelity readout
     scores = None
     if fidelity and not realtime:  # a realtime case's PingPong stream re-indexes its frames
         from ffframework.eval.fidelity import run_fidelity
 
         scores = run_fidelity(system, dataset, seed=int(cfg.seed))
-    rec: dict[str, Any] = {
+    return _case_record(
+        name,
+        overrides,
+        cfg,
+        system,
+        m,
+        frames_offered=min(frames, len(stream)) if not (realtime and seconds > 0) else len(stream),
+        wall_s=wall_s,
+        cpu_s=cpu_s,
+        peak_rss=peak_rss,
+        scores=scores,
+    )
+
+
+def _run_loop(
+    system: Any, dataset: Any, cfg: Any, frames: int, realtime: bool, seconds: float
+) -> Any:
+    """Feed ``frames`` frames of ``dataset`` to ``system`` in lockstep or in real time.
+
+    Args:
+        system: The SLAM system.
+        dataset: The sequence.
+        cfg: The composed run config (its ``dataset.fps`` and ``realtime`` threads).
+        frames: Frames to feed (realtime with ``seconds``: the whole looped stream).
+        realtime: Realtime mode (else lockstep).
+        seconds: Realtime only: loop the sequence (:class:`PingPong`) for this sensor time.
+
+    Returns:
+        The stream the system was fed: ``dataset``, or its :class:`PingPong` loop.
+    """
+    from ffframework.slam.loop import run_lockstep, run_realtime
+
+    stream: Any = dataset
+    if not realtime:
+        run_lockstep(system, dataset, stop=frames, progress=False)
+    else:
+        fps = float(cfg.dataset.fps)
+        if seconds > 0:
+            stream = PingPong(dataset, max(2, int(seconds * fps)), fps)
+        rt = cfg.realtime
+        run_realtime(
+            system,
+            stream,
+            fps=fps,
+            tracking_threads=int(rt.tracking_threads),
+            mapping_threads=int(rt.mapping_threads),
+            stop=None if seconds > 0 else frames,
+            progress=False,
+        )
+    return stream
+
+
+def _case_record(
+    name: str,
+    overrides: Sequence[str],
+    cfg: Any,
+    system: Any,
+    m: dict[str, Any],
+    *,
+    frames_offered: int,
+    wall_s: float,
+    cpu_s: float,
+    peak_rss: float | None,
+    scores: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """The JSON record of a finished case.
+
+    Args:
+        name: Case label.
+        overrides: Its Hydra overrides.
+        cfg: Its composed config.
+        system: The system after the run.
+        m: ``system.metrics()``.
+        frames_offered: Frames the stream offered the system.
+        wall_s: Wall time of the run (building the system and the loop), seconds.
+        cpu_s: CPU time of all the process's threads over the same span, seconds.
+        peak_rss: Peak resident memory of the run, MiB (None where unknown).
+        scores: The feature-fidelity scores, None when not measured.
+    """
+    timings = system.timings
+    return {
         "case": name,
         "mode": m["mode"],
         "sequence": Path(str(cfg.dataset.path)).name,
         "stride": int(cfg.dataset.get("stride", 1)),
         "features": bool(system.features_enabled),
         "frontend": type(system.frontend).__name__ if system.frontend is not None else None,
-        "frames_offered": min(frames, len(stream))
-        if not (realtime and seconds > 0)
-        else len(stream),
+        "frames_offered": frames_offered,
         "frames": m["frames"],
         "frames_dropped": m["frames_dropped"],
         "keyframes": m["keyframes"],
@@ -252,7 +312,6 @@ def run_case(
         "tracker": str(cfg.tracker._target_).rsplit(".", 1)[-1],
         "overrides": list(overrides),
     }
-    return rec
 
 
 def reset_peak_rss() -> bool:
@@ -353,13 +412,27 @@ def table(records: list[dict[str, Any]], info: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str]) -> int:
     """Run the benchmark; ``--help`` lists the options."""
-    from ffframework.bench.report import (
-        add_table_argument,
-        load_average,
-        machine_info,
-        update_docs_section,
-        write_json,
-    )
+    ns = _parser().parse_args(list(argv))
+    if ns.from_json:
+        return _table_from_json(ns.from_json, ns.table)
+    selection = _selection(ns)
+    if isinstance(selection, str):
+        print(f"ffusion bench slam: {selection}")
+        return 2
+    results = _Results(ns.out, ns.table)
+    for case in _cases(ns, selection):
+        if case.realtime:
+            rec = run_case(case.name, case.overrides, ns.frames, True, ns.seconds)
+        else:
+            rec = run_case(case.name, case.overrides, ns.frames, False, fidelity=not ns.no_fidelity)
+        results.add(rec)
+    results.finish()
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The command line of ``ffusion bench slam``."""
+    from ffframework.bench.report import add_table_argument
 
     p = argparse.ArgumentParser(prog="ffusion bench slam", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="JSON file to write")
@@ -392,73 +465,102 @@ def main(argv: Sequence[str]) -> int:
     p.add_argument("--no-fidelity", action="store_true", help="skip the feature-fidelity score")
     p.add_argument("--from-json", default=None, help="only write --table's section from this JSON")
     p.add_argument("overrides", nargs="*", help="extra Hydra overrides for every case (key=value)")
-    ns = p.parse_args(list(argv))
-    if ns.from_json:
-        import json
+    return p
 
-        if not ns.table:
-            print("ffusion bench slam: --from-json writes a table: give --table PAGE")
-            return 2
-        saved = json.loads(Path(ns.from_json).read_text())
-        update_docs_section("slam", table(saved["records"], saved["machine"]), ns.table)
-        return 0
+
+def _table_from_json(saved_json: str, page: str | None) -> int:
+    """Write the ``slam`` section of ``page`` from a saved benchmark JSON; the exit status."""
+    import json
+
+    from ffframework.bench.report import update_docs_section
+
+    if not page:
+        print("ffusion bench slam: --from-json writes a table: give --table PAGE")
+        return 2
+    saved = json.loads(Path(saved_json).read_text())
+    update_docs_section("slam", table(saved["records"], saved["machine"]), page)
+    return 0
+
+
+@dataclass(frozen=True)
+class _Selection:
+    """What the command line asks to run, checked.
+
+    Attributes:
+        strides: Frame strides, each positive.
+        data: The folder holding the sequences.
+        sequences: Names of :data:`SEQUENCES`, each a folder under ``data``.
+        trackers: Registered tracker options.
+    """
+
+    strides: list[int]
+    data: Path
+    sequences: list[str]
+    trackers: list[str]
+
+
+def _selection(ns: argparse.Namespace) -> _Selection | str:
+    """The strides, sequences and trackers of the command line, or what is wrong with them."""
     try:
         strides = [int(x) for x in ns.strides.split(",") if x.strip()]
     except ValueError:
         strides = []
     if not strides or min(strides) < 1:
-        print(f"ffusion bench slam: --strides takes positive integers, got {ns.strides!r}")
-        return 2
+        return f"--strides takes positive integers, got {ns.strides!r}"
     data = Path(ns.data) if ns.data else _shared_data()
     sequences = [q.strip() for q in ns.sequences.split(",") if q.strip()]
     if not sequences or set(sequences) - set(SEQUENCES):
-        print(f"ffusion bench slam: --sequences takes names of {', '.join(SEQUENCES)}")
-        return 2
+        return f"--sequences takes names of {', '.join(SEQUENCES)}"
     missing = sorted({s for s in sequences if not (data / s).is_dir()})
     if missing:
-        print(
-            f"ffusion bench slam: sequences {missing} not found under {data} "
-            "(set --data or FFUSION_SHARED_DATA)"
-        )
-        return 2
+        return f"sequences {missing} not found under {data} (set --data or FFUSION_SHARED_DATA)"
     trackers = [t.strip() for t in ns.trackers.split(",") if t.strip()]
     from ffframework.plugins import registry
 
     known = sorted(registry.discover().get("tracker", {}))
     unknown = [t for t in trackers if t not in known]
     if unknown or not trackers:
-        print(f"ffusion bench slam: unknown tracker options {unknown or trackers}; known: {known}")
-        return 2
-    base = [*CPU_OVERRIDES, *ns.overrides]
-    records: list[dict[str, Any]] = []
-    info = machine_info("cpu")
-    info["load_average_before"] = load_average()
+        return f"unknown tracker options {unknown or trackers}; known: {known}"
+    return _Selection(strides, data, sequences, trackers)
 
-    def record(rec: dict[str, Any]) -> None:
-        # the JSON is rewritten after every case, so an interrupted benchmark keeps its cases
-        records.append(rec)
-        print(_line(rec), flush=True)
-        info["load_average_after"] = load_average()
-        write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
-        if ns.table:
-            update_docs_section("slam", table(records, info), ns.table)
+
+class _Case(NamedTuple):
+    """One run of the benchmark: its label, its Hydra overrides and its mode."""
+
+    name: str
+    overrides: list[str]
+    realtime: bool
+
+
+def _cases(ns: argparse.Namespace, sel: _Selection) -> list[_Case]:
+    """The cases to run, in order: per stride, the lockstep cases, then the realtime ones.
+
+    Each sequence is run with each tracker; the fast presets (features on and off) only
+    on the first sequence, to bound the time.
+    """
+    base = [*CPU_OVERRIDES, *ns.overrides]
 
     def sequence_overrides(seq: str, stride: int) -> list[str]:
-        return [*base, *SEQUENCES[seq], f"dataset.path={data / seq}", f"dataset.stride={stride}"]
+        return [
+            *base,
+            *SEQUENCES[seq],
+            f"dataset.path={sel.data / seq}",
+            f"dataset.stride={stride}",
+        ]
 
-    for stride in strides:
+    cases: list[_Case] = []
+    for stride in sel.strides:
         if not ns.skip_lockstep:
-            for seq in sequences:
-                for tracker in trackers:
+            for seq in sel.sequences:
+                for tracker in sel.trackers:
                     ov = [*sequence_overrides(seq, stride), "mode=lockstep", f"tracker={tracker}"]
-                    name = f"lockstep, {tracker}"
-                    record(run_case(name, ov, ns.frames, False, fidelity=not ns.no_fidelity))
+                    cases.append(_Case(f"lockstep, {tracker}", ov, False))
         if not ns.skip_realtime:
-            for seq in sequences:
-                for tracker in trackers:
+            for seq in sel.sequences:
+                for tracker in sel.trackers:
                     fast = fast_overrides(tracker)
                     variants: list[tuple[str, list[str]]] = [("realtime", [])]
-                    if seq == sequences[0] and not ns.no_fast:  # presets on the first only
+                    if seq == sel.sequences[0] and not ns.no_fast:  # presets on the first only
                         variants += [
                             ("realtime, fast", fast),
                             ("realtime, fast, features off", [*fast, "features=false"]),
@@ -470,10 +572,51 @@ def main(argv: Sequence[str]) -> int:
                             f"tracker={tracker}",
                             *extra,
                         ]
-                        record(run_case(f"{name}, {tracker}", ov, ns.frames, True, ns.seconds))
-    info["load_average_after"] = load_average()
-    write_json(ns.out, {"benchmark": "slam", "machine": info, "records": records})
-    return 0
+                        cases.append(_Case(f"{name}, {tracker}", ov, True))
+    return cases
+
+
+class _Results:
+    """The records of the cases run so far, written out after every case.
+
+    The JSON (and ``--table``'s section) is rewritten after every case, so an interrupted
+    benchmark keeps its cases.
+
+    Args:
+        out: The JSON file.
+        page: The Markdown page whose ``slam`` section gets the table, or None.
+    """
+
+    def __init__(self, out: str, page: str | None) -> None:
+        from ffframework.bench.report import load_average, machine_info
+
+        self.out, self.page = out, page
+        self.records: list[dict[str, Any]] = []
+        self.info = machine_info("cpu")
+        self.info["load_average_before"] = load_average()
+
+    def add(self, rec: dict[str, Any]) -> None:
+        """Keep ``rec``, print its line and rewrite the JSON (and the table)."""
+        from ffframework.bench.report import load_average, update_docs_section
+
+        self.records.append(rec)
+        print(_line(rec), flush=True)
+        self.info["load_average_after"] = load_average()
+        self._write_json()
+        if self.page:
+            update_docs_section("slam", table(self.records, self.info), self.page)
+
+    def finish(self) -> None:
+        """Write the JSON with the load average after the last case."""
+        from ffframework.bench.report import load_average
+
+        self.info["load_average_after"] = load_average()
+        self._write_json()
+
+    def _write_json(self) -> None:
+        from ffframework.bench.report import write_json
+
+        write_json(self.out, {"benchmark": "slam", "machine": self.info, "records": self.records})
 
 
 def _line(r: dict[str, Any]) -> str:
