@@ -129,7 +129,7 @@ def system_config(device: str = "cpu", seed: int = 0, frontend: dict | None = No
             "n_fine": 8,
         },
         "tracker": {
-            "_target_": "ffframework.slam.tracker.ImapTracker",
+            "_target_": "ffframework.trackers.imap.ImapTracker",
             "iterations": 3,
             "n_pixels": 64,
         },

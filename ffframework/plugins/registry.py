@@ -26,6 +26,24 @@ from ffframework.plugins.spec import GROUPS, PluginSpec
 ENV_VAR = "FFFRAMEWORK_PLUGINS"
 ENTRY_POINT_PREFIX = "ffframework."
 
+#: Implementations that moved, ``{old _target_: new _target_}``. Configs, sweeps and saved
+#: maps written before a move name the old path; :func:`build` builds the class at the new
+#: one (with a ``FutureWarning``), :func:`options_with_target` finds its option and
+#: :func:`check_config_fields` accepts the old name as the option's own. The old modules
+#: are gone: only this table knows the names, and each new one is a registered option's.
+MOVED_TARGETS: dict[str, str] = {
+    "ffframework.slam.tracker.ImapTracker": "ffframework.trackers.imap.ImapTracker",
+    "ffframework.slam.odometry.RgbdOdometryTracker": (
+        "ffframework.trackers.odometry.RgbdOdometryTracker"
+    ),
+    "ffframework.slam.odometry.HybridTracker": "ffframework.trackers.odometry.HybridTracker",
+}
+
+
+def current_target(target: str) -> str:
+    """Where the implementation ``target`` names lives now (:data:`MOVED_TARGETS`)."""
+    return MOVED_TARGETS.get(target, target) if isinstance(target, str) else target
+
 
 class PluginError(Exception):
     """Base class of registry errors."""
@@ -257,6 +275,7 @@ def build(group: str, cfg: Any, **runtime_kwargs: Any) -> Any:
     target = cfg.get("_target_") if isinstance(cfg, DictConfig) else None
     if not target:
         raise PluginError(f"{group} config has no _target_: {cfg}")
+    cfg = _with_current_targets(group, cfg)
     obj = instantiate(cfg, _convert_="object", **runtime_kwargs)
     base = base_class(group)
     if not isinstance(obj, base):
@@ -266,6 +285,58 @@ def build(group: str, cfg: Any, **runtime_kwargs: Any) -> Any:
             f"a {group} plugin must subclass {base.__qualname__}"
         )
     return obj
+
+
+def _moved_targets(node: Any) -> list[tuple[Any, str]]:
+    """``(config node, old target)`` of every ``_target_`` in ``node`` naming a moved class.
+
+    Walks the config tree without resolving interpolations (nested components, such as
+    the ``hybrid`` tracker's ``odometry``, carry ``_target_`` keys of their own).
+    """
+    from omegaconf import DictConfig, ListConfig
+
+    if isinstance(node, ListConfig):
+        children = [node._get_node(i) for i in range(len(node))]
+    elif isinstance(node, DictConfig) and not node._is_none() and not node._is_missing():
+        children = [node._get_node(k) for k in node.keys() if k != "_target_"]
+    else:
+        return []
+    found: list[tuple[Any, str]] = []
+    if isinstance(node, DictConfig) and "_target_" in node:
+        target = node._get_node("_target_")
+        value = None if target._is_interpolation() else target._value()
+        if isinstance(value, str) and value in MOVED_TARGETS:
+            found.append((node, value))
+    for child in children:
+        if isinstance(child, DictConfig | ListConfig) and not child._is_interpolation():
+            found.extend(_moved_targets(child))
+    return found
+
+
+def _with_current_targets(group: str, cfg: Any) -> Any:
+    """``cfg``, or a copy whose moved ``_target_`` values name the classes' new places.
+
+    Warns (``FutureWarning``) for each old name: the config still builds, but should be
+    updated. The caller's config is never changed.
+    """
+    import copy
+
+    from omegaconf import read_write
+
+    if not _moved_targets(cfg):
+        return cfg
+    fresh = copy.deepcopy(cfg)
+    fresh._set_parent(cfg._get_parent())  # interpolations resolve as in the original
+    with read_write(fresh):
+        for node, old in _moved_targets(fresh):
+            node["_target_"] = MOVED_TARGETS[old]
+            warnings.warn(
+                f"{group} config: _target_ {old!r} has moved to {MOVED_TARGETS[old]!r}; it "
+                "still builds, but update the config (or select the option by name)",
+                FutureWarning,
+                stacklevel=3,
+            )
+    return fresh
 
 
 def build_by_name(
@@ -391,7 +462,7 @@ def check_config_fields(config_cls: type, values: Mapping[str, Any], where: str)
     Every key must be a field of the dataclass and every value must have the field's
     type (plain data only: numbers, strings, booleans, None, lists, mappings). Hydra's
     special keys (``_target_``, ``_args_``, ...) are refused, except a ``_target_``
-    equal to the dataclass's own.
+    equal to the dataclass's own (or its name before it moved: :data:`MOVED_TARGETS`).
 
     Raises:
         PluginConfigError: An unknown key, a wrong type, or a foreign ``_target_``.
@@ -405,7 +476,7 @@ def check_config_fields(config_cls: type, values: Mapping[str, Any], where: str)
     own_target = getattr(config_cls, "_target_", None)
     for key, value in values.items():
         if key == "_target_":
-            if value != own_target:
+            if current_target(value) != own_target:
                 raise PluginConfigError(
                     f"{where}: _target_ {value!r} is not the option's own ({own_target!r})"
                 )
@@ -417,7 +488,11 @@ def check_config_fields(config_cls: type, values: Mapping[str, Any], where: str)
 
 
 def options_with_target(group: str, target: str) -> list[str]:
-    """Names of the options of ``group`` whose implementation is ``target`` (sorted)."""
+    """Names of the options of ``group`` whose implementation is ``target`` (sorted).
+
+    A ``target`` that moved (:data:`MOVED_TARGETS`) finds the options of its new place.
+    """
+    target = current_target(target)
     return [n for n, p in _group_table(group).items() if p.spec.target == target]
 
 

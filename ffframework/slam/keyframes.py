@@ -21,17 +21,64 @@ from __future__ import annotations
 import math
 
 import torch
+from torch import Tensor
 
 from ffframework.interfaces import Frame, KeyframePolicy, TrackResult
+from ffframework.renderers.pixels import pixel_centres, render_pixels, sample_valid_pixels
 from ffframework.slam.specs import ImapKeyframeConfig
 from ffframework.slam.state import SlamState
 
 #: The defaults of :class:`ImapKeyframePolicy`: its config's (``keyframe=imap``).
 _IMAP = ImapKeyframeConfig()
 
-__all__ = ["CappedKeyframePolicy", "ImapKeyframePolicy", "EveryNKeyframePolicy"]
+__all__ = [
+    "CappedKeyframePolicy",
+    "ImapKeyframePolicy",
+    "EveryNKeyframePolicy",
+    "good_fraction",
+]
 
 _SELECTIONS = ("loss", "uniform", "recent")
+
+
+def good_fraction(
+    state: SlamState,
+    frame: Frame,
+    pose: Tensor,
+    n: int,
+    threshold: float,
+    generator: torch.Generator | None = None,
+) -> float:
+    """Fraction of ``n`` random valid pixels whose normalised depth error is under ``threshold``.
+
+    iMAP's keyframe statistic (Sec. 3.4), for a tracker that did not compute it
+    (:attr:`TrackResult.good_fraction` is None).
+
+    Renders on a frozen snapshot of the map (safe while the mapper runs), in eval mode
+    and without a depth hint: the statistic measures what the map alone predicts.
+    """
+    from ffframework.renderers.losses import normalised_depth_error
+
+    scene, renderer, _ = state.snapshot_map()
+    renderer.eval()
+    scene.eval()
+    depth = frame.depth.to(state.device)
+    rows, cols = sample_valid_pixels(depth, n, generator)
+    if rows.numel() == 0:
+        return 0.0
+    d = depth[rows, cols]
+    with torch.no_grad():
+        out = render_pixels(
+            scene,
+            renderer,
+            frame.intrinsics,
+            pose.to(state.device),
+            pixel_centres(rows, cols),
+            state.near,
+            state.far,
+        )
+        err = normalised_depth_error(out, d)
+    return float((err < threshold).float().mean())
 
 
 class CappedKeyframePolicy(KeyframePolicy):
@@ -175,8 +222,6 @@ class ImapKeyframePolicy(CappedKeyframePolicy):
             return True
         good = track_result.good_fraction
         if good is None:
-            from ffframework.slam.measure import good_fraction
-
             good = good_fraction(
                 state,
                 frame,

@@ -119,7 +119,7 @@ def keyframe_depth_error(
     Returns:
         The mean error, or NaN without keyframes or valid depth.
     """
-    from ffframework.slam.measure import depth_error
+    from ffframework.renderers.pixels import depth_error
 
     kfs = state.keyframe_list()
     if not kfs:

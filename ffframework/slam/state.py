@@ -18,7 +18,7 @@ import time
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -30,9 +30,7 @@ __all__ = [
     "Keyframe",
     "ClickRecord",
     "SlamState",
-    "TrackingState",
     "sanitise_frame",
-    "with_sample_counts",
 ]
 
 
@@ -452,69 +450,3 @@ class SlamState:
         """Parameters of the map (scene network then renderer)."""
         yield from self.scene.parameters()
         yield from self.renderer.parameters()
-
-
-class TrackingState(Protocol):
-    """What a tracker may read of the SLAM state: :class:`SlamState`, or a view of it.
-
-    Trackers receive this (not the whole state) so that the system can answer from a
-    different prior while it relocalises (``ffframework.slam.relocalise.PriorView``).
-
-    Attributes:
-        device: Where the tracker's tensors live.
-        near: Near rendering bound, metres.
-        far: Far rendering bound, metres.
-        map_version: Incremented after every change of the map's parameters.
-        last_good_pose: ``(4, 4)`` pose of the newest well-tracked frame, or None.
-    """
-
-    device: torch.device
-    near: float
-    far: float
-    map_version: int
-    last_good_pose: Tensor | None
-
-    def recent_good_poses(self, n: int = 2) -> list[tuple[int, float, Tensor]]:
-        """The last ``n`` good poses, oldest first, as ``(frame, time, (4, 4) pose)``."""
-        ...
-
-    def latest_keyframe(self) -> Keyframe | None:
-        """The keyframe a frame-to-keyframe tracker compares with."""
-        ...
-
-    def generator(self, name: str, device: torch.device | str | None = None) -> torch.Generator:
-        """A generator private to one consumer."""
-        ...
-
-    def snapshot_map(
-        self, into: tuple[nn.Module, nn.Module] | None = None
-    ) -> tuple[nn.Module, nn.Module, int]:
-        """A frozen ``(scene, renderer, version)`` copy of the map."""
-        ...
-
-
-def with_sample_counts(renderer: nn.Module, n_coarse: int | None, n_fine: int | None) -> nn.Module:
-    """Set the samples per ray of a renderer *copy* (a tracker's), leaving None counts as they are.
-
-    The contract: a renderer that samples along rays declares ``n_coarse`` and ``n_fine``
-    (``ffframework.renderers.base.VolumeRenderer``); any renderer may be rendered through
-    with its own counts, but asking for counts that a renderer does not declare is an error,
-    not a setting silently ignored.
-
-    Raises:
-        ValueError: A count was asked for and the renderer has no such attribute, or a
-            count is out of range.
-    """
-    for name, value in (("n_coarse", n_coarse), ("n_fine", n_fine)):
-        if value is None:
-            continue
-        if not hasattr(renderer, name):
-            raise ValueError(
-                f"tracker.{name}={value}: the renderer {type(renderer).__name__} has no "
-                f"{name} (it does not sample along rays); leave tracker.{name} null"
-            )
-        least = 1 if name == "n_coarse" else 0
-        if int(value) < least:
-            raise ValueError(f"tracker.{name} must be >= {least}, got {value}")
-        setattr(renderer, name, int(value))
-    return renderer

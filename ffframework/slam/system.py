@@ -57,9 +57,9 @@ from ffframework.slam.clicks import ClassLimitError, ClickQueue, PendingClick
 from ffframework.slam.hooks import FrameHook
 from ffframework.slam.mapper import Mapper, MapperConfig
 from ffframework.slam.relocalise import relocalisation_priors, relocalise
-from ffframework.slam.specs import FrozenMapTrackerConfig as TRACKER_DEFAULTS
 from ffframework.slam.state import ClickRecord, Keyframe, SlamState, sanitise_frame
 from ffframework.slam.system_config import SYSTEM_DEFAULTS as D
+from ffframework.trackers.specs import FrozenMapTrackerConfig as TRACKER_DEFAULTS
 
 __all__ = ["OnlineSystem", "FrameHook", "config_value", "ClassLimitError", "build_system"]
 

@@ -78,7 +78,7 @@ class Corrupted:
 
 def _view_error(system, frames):
     """|rendered - exact depth| of each of some views at its ground-truth pose (init_pose=gt)."""
-    from ffframework.slam.measure import depth_error
+    from ffframework.renderers.pixels import depth_error
 
     scene, renderer, _ = system.state.snapshot_map()
     errs = [
@@ -273,7 +273,7 @@ def test_cli_cfg_job_prints_the_composed_config(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     for text in (
         "mode: realtime",
-        "_target_: ffframework.slam.odometry.RgbdOdometryTracker",  # the default tracker
+        "_target_: ffframework.trackers.odometry.RgbdOdometryTracker",  # the default tracker
         "mapper:",
         "bootstrap_iterations",
     ):

@@ -22,7 +22,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("", "interfaces", "io"),
     ("geometry", "plugins"),
     ("datasets", "frontends", "encoders", "renderers"),
-    ("assembly", "scene"),
+    ("assembly", "scene", "trackers"),
     ("slam",),
     ("mapfile",),
     ("viz",),

@@ -4,9 +4,9 @@ from room_scene import look_pose, room_frame
 from spread import TEST_SEED
 
 from ffframework.plugins import registry
+from ffframework.renderers.pixels import depth_error
 from ffframework.slam.keyframes import EveryNKeyframePolicy
 from ffframework.slam.mapper import Mapper, MapperConfig
-from ffframework.slam.measure import depth_error
 from ffframework.slam.state import SlamState
 
 K = 8

@@ -137,27 +137,10 @@ def test_snapshot_follows_new_classes():
     assert scene is not snap[0] and scene.num_classes == 1
 
 
-def test_tracker_sample_counts_go_on_the_copy_and_undeclared_ones_are_an_error():
-    from torch import nn
-
-    from ffframework.slam.state import with_sample_counts
-
-    renderer = registry.build_by_name(
-        "renderer", "latent", {"n_coarse": 8, "n_fine": 4}, feature_dim=0, latent_dim=0
-    )
-    assert with_sample_counts(renderer, 16, None) is renderer
-    assert (renderer.n_coarse, renderer.n_fine) == (16, 4)
-    with pytest.raises(ValueError, match="n_fine must be >= 0"):
-        with_sample_counts(renderer, None, -1)
-    with pytest.raises(ValueError, match="has no n_coarse"):
-        with_sample_counts(nn.Identity(), 8, None)
-    assert isinstance(with_sample_counts(nn.Identity(), None, None), nn.Identity)
-
-
 def test_the_relocalisation_view_is_a_tracking_state():
     # trackers read the state through TrackingState: the real state and the view agree
     from ffframework.slam.relocalise import PriorView
-    from ffframework.slam.state import TrackingState
+    from ffframework.trackers.base import TrackingState
 
     members = [m for m in vars(TrackingState) if not m.startswith("_")]
     members += list(TrackingState.__annotations__)

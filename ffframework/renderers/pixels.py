@@ -1,4 +1,9 @@
-"""Rendering a frame's pixels and the statistics tracking, keyframing and metrics use."""
+"""Rendering chosen pixels of a frame: which pixels, their centres, the render, its depth error.
+
+The sparse counterpart of :mod:`ffframework.renderers.image` (whole views): the trackers
+render a few hundred pixels with valid depth per iteration, the keyframe policy as many
+for its statistic, and the run report the depth error on a regular pixel grid.
+"""
 
 from __future__ import annotations
 
@@ -14,7 +19,6 @@ __all__ = [
     "pixel_centres",
     "sample_valid_pixels",
     "render_pixels",
-    "good_fraction",
     "depth_error",
 ]
 
@@ -61,43 +65,6 @@ def render_pixels(
     if generator is not None and renderer.training:
         kwargs["generator"] = generator
     return renderer(scene, rays, near, far, depth_hint=depth_hint, **kwargs)
-
-
-def good_fraction(
-    state: Any,
-    frame: Any,
-    pose: Tensor,
-    n: int,
-    threshold: float,
-    generator: torch.Generator | None = None,
-) -> float:
-    """Fraction of ``n`` random valid pixels whose normalised depth error is under ``threshold``.
-
-    Renders on a frozen snapshot of the map (safe while the mapper runs), in eval mode
-    and without a depth hint: the statistic measures what the map alone predicts.
-    """
-    from ffframework.renderers.losses import normalised_depth_error
-
-    scene, renderer, _ = state.snapshot_map()
-    renderer.eval()
-    scene.eval()
-    depth = frame.depth.to(state.device)
-    rows, cols = sample_valid_pixels(depth, n, generator)
-    if rows.numel() == 0:
-        return 0.0
-    d = depth[rows, cols]
-    with torch.no_grad():
-        out = render_pixels(
-            scene,
-            renderer,
-            frame.intrinsics,
-            pose.to(state.device),
-            pixel_centres(rows, cols),
-            state.near,
-            state.far,
-        )
-        err = normalised_depth_error(out, d)
-    return float((err < threshold).float().mean())
 
 
 def depth_error(

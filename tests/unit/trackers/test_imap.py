@@ -7,9 +7,9 @@ from spread import TEST_SEED
 
 from ffframework import geometry
 from ffframework.plugins import registry
-from ffframework.slam.specs import ImapTrackerConfig
 from ffframework.slam.state import SlamState
-from ffframework.slam.tracker import ImapTracker, constant_velocity_prediction
+from ffframework.trackers.imap import ImapTracker
+from ffframework.trackers.specs import ImapTrackerConfig
 
 
 def _state(scene=None):
@@ -32,19 +32,6 @@ def _dist(a, b):
 def test_builds_from_spec_defaults():
     t = registry.build("tracker", ImapTrackerConfig())
     assert isinstance(t, ImapTracker) and t.iterations == 20
-
-
-def test_constant_velocity_extrapolates_in_time():
-    a = look_pose(0, 0, 0)
-    b = look_pose(0.1, 0, 0)
-    pred = constant_velocity_prediction([(0, 0.0, a), (1, 1.0, b)], 2.0)
-    assert torch.allclose(pred, look_pose(0.2, 0, 0), atol=1e-5)
-    turn = constant_velocity_prediction([(0, 0.0, a), (1, 1.0, look_pose(0, 0, 0, yaw_deg=2))], 2.0)
-    assert torch.allclose(turn, look_pose(0, 0, 0, yaw_deg=4), atol=1e-5)
-    # a dropped frame in between: twice the step
-    pred3 = constant_velocity_prediction([(0, 0.0, a), (1, 1.0, b)], 3.0)
-    assert torch.allclose(pred3[:3, 3], torch.tensor([0.3, 0.0, 0.0]), atol=1e-4)
-    assert torch.equal(constant_velocity_prediction([(0, 0.0, a)], 5.0), a)
 
 
 @pytest.mark.score

@@ -31,7 +31,7 @@ handling of failures (not mapped, not keyframed, counted) applies alike.
 
 ``hybrid`` runs the odometry first and then a few iMAP iterations against the map
 from its result: :class:`HybridTracker` *is* an
-:class:`~ffframework.slam.tracker.ImapTracker` whose prediction is the odometry pose.
+:class:`~ffframework.trackers.imap.ImapTracker` whose prediction is the odometry pose.
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ from torch import Tensor
 
 from ffframework import geometry
 from ffframework.interfaces import Frame, Intrinsics, TrackResult
-from ffframework.slam.state import TrackingState
-from ffframework.slam.tracker import FrozenMapTracker, ImapTracker
+from ffframework.trackers.base import FrozenMapTracker, TrackingState
+from ffframework.trackers.imap import ImapTracker
 
 __all__ = [
     "RgbdOdometryTracker",
@@ -581,7 +581,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
 class HybridTracker(ImapTracker):
     """RGB-D odometry, then a few iMAP iterations against the map from its result.
 
-    An :class:`~ffframework.slam.tracker.ImapTracker` (every iMAP setting and
+    An :class:`~ffframework.trackers.imap.ImapTracker` (every iMAP setting and
     divergence check applies, measured from the odometry pose) whose prediction is the
     pose an :class:`RgbdOdometryTracker` found from the constant-velocity prediction.
     When the odometry fails the frame fails with its message.
@@ -593,7 +593,7 @@ class HybridTracker(ImapTracker):
         iterations: iMAP iterations of the refinement (a few).
         lr: Adam learning rate of the refinement (it starts close: smaller than iMAP's;
             measured on sun3d-office-a, 0.003 jittered the pose by centimetres).
-        **imap: Further :class:`~ffframework.slam.tracker.ImapTracker` arguments
+        **imap: Further :class:`~ffframework.trackers.imap.ImapTracker` arguments
             (``n_pixels``, ``lr_decay``, the divergence checks, ...).
     """
 

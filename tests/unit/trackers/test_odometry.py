@@ -20,15 +20,15 @@ from torch import nn
 from ffframework import geometry
 from ffframework.interfaces import FieldOutput, Frame, SceneNetwork
 from ffframework.plugins import registry
-from ffframework.slam.odometry import (
+from ffframework.slam.state import SlamState
+from ffframework.trackers.odometry import (
     HybridTracker,
     RgbdOdometryTracker,
     downscale_rgbd,
     nearest_rigid,
     warp_colour,
 )
-from ffframework.slam.specs import HybridTrackerConfig, RgbdOdometryTrackerConfig
-from ffframework.slam.state import SlamState
+from ffframework.trackers.specs import HybridTrackerConfig, RgbdOdometryTrackerConfig
 
 SIZE = (320, 240)  # the frames are read at this size: quick, and the demo's resolution
 FRAMES = 10
@@ -335,7 +335,7 @@ def test_specs_build_the_trackers():
 
 
 def test_pyramid_levels_narrower_than_the_minimum_are_dropped():
-    from ffframework.slam.odometry import MIN_LEVEL_WIDTH
+    from ffframework.trackers.odometry import MIN_LEVEL_WIDTH
 
     tracker = RgbdOdometryTracker(pyramid_iterations=[10, 5, 3])
     assert tracker.levels(4 * MIN_LEVEL_WIDTH) == [10, 5, 3]

@@ -4,10 +4,11 @@ The pose of the current frame is ``T = T_pred @ exp(xi)`` with a camera-frame se
 increment ``xi`` optimised by Adam on the geometric loss of a few hundred pixels
 with valid depth (``renderers.losses.geometric_loss``, iMAP's variance-normalised
 depth error). ``T_pred`` is the constant-velocity prediction from the last two good
-poses (scaled by their time stamps, so dropped frames are accounted for).
+poses (scaled by their time stamps, so dropped frames are accounted for;
+:func:`ffframework.trackers.base.constant_velocity_prediction`).
 
 The scene network is frozen: the tracker renders through a private snapshot of the
-map, refreshed whenever the mapper has changed it (``SlamState.snapshot_map``), so
+map, refreshed whenever the mapper has changed it (``TrackingState.snapshot_map``), so
 tracking and mapping can run in two threads without touching each other's tensors.
 
 Divergence (any of: non-finite loss, gradient or pose; too few valid pixels; a final
@@ -30,86 +31,11 @@ import torch
 from torch import Tensor
 
 from ffframework import geometry
-from ffframework.interfaces import Frame, Tracker, TrackResult
-from ffframework.slam.measure import pixel_centres, render_pixels, sample_valid_pixels
-from ffframework.slam.state import TrackingState, with_sample_counts
+from ffframework.interfaces import Frame, TrackResult
+from ffframework.renderers.pixels import pixel_centres, render_pixels, sample_valid_pixels
+from ffframework.trackers.base import FrozenMapTracker, TrackingState
 
-__all__ = ["ImapTracker", "constant_velocity_prediction"]
-
-
-def constant_velocity_prediction(
-    recent: list[tuple[int, float, Tensor]], timestamp: float
-) -> Tensor:
-    """Predict the pose at ``timestamp`` from ``[(frame, time, pose), ...]`` (oldest first).
-
-    With two poses the relative motion ``T_a^-1 T_b`` is extrapolated in se(3),
-    scaled by ``(timestamp - t_b) / (t_b - t_a)``; with one pose it is returned.
-    """
-    if not recent:
-        raise ValueError("constant-velocity prediction needs at least one previous pose")
-    if len(recent) == 1:
-        return recent[-1][2].clone()
-    (_, ta, pa), (_, tb, pb) = recent[-2], recent[-1]
-    pa64, pb64 = pa.to(torch.float64), pb.to(torch.float64)
-    rel = geometry.invert_pose(pa64) @ pb64
-    dt_old = tb - ta
-    scale = (timestamp - tb) / dt_old if dt_old > 0 else 1.0
-    scale = float(min(max(scale, 0.0), 5.0))  # never extrapolate wildly after a long gap
-    pred = pb64 @ geometry.se3_exp(geometry.se3_log(rel) * scale)
-    return pred.to(pb.dtype)
-
-
-class FrozenMapTracker(Tracker):
-    """Shared by the trackers that read a frozen copy of the map and start from a prediction.
-
-    Subclasses set ``constant_velocity``, ``n_coarse`` and ``n_fine`` (None keeps the
-    renderer's sample counts; others are set on the tracker's own renderer copy through
-    :func:`~ffframework.slam.state.with_sample_counts`, an error for a renderer that does
-    not declare them) and name themselves in :attr:`label` for error messages. They read
-    the state through :class:`~ffframework.slam.state.TrackingState` only.
-    """
-
-    label = "tracker"
-    constant_velocity: bool = True
-    n_coarse: int | None = None
-    n_fine: int | None = None
-    max_translation: float = 0.3
-    max_rotation_deg: float = 30.0
-    _snapshot: tuple[Any, Any] | None = None
-    _version: int = -1
-
-    def _frozen_map(self, state: TrackingState) -> tuple[Any, Any]:
-        """Scene and renderer copied from ``state``, refreshed when the map changed."""
-        if self._snapshot is None or self._version != state.map_version:
-            scene, renderer, version = state.snapshot_map(into=self._snapshot)
-            with_sample_counts(renderer, self.n_coarse, self.n_fine)
-            self._snapshot, self._version = (scene, renderer), version
-        return self._snapshot
-
-    def predict(self, frame: Frame, state: TrackingState) -> Tensor:
-        """The initial pose of ``frame`` (constant velocity, or the previous pose)."""
-        recent = state.recent_good_poses(2 if self.constant_velocity else 1)
-        if not recent:
-            raise RuntimeError(
-                f"{self.label}: no previous good pose; the loop must bootstrap the first frame"
-            )
-        return constant_velocity_prediction(recent, float(frame.timestamp))
-
-    def implausible_jump(self, prediction: Tensor, pose: Tensor) -> str | None:
-        """Why ``pose`` lies too far from ``prediction`` to be believed, or None.
-
-        Args:
-            prediction: ``(4, 4)`` pose the tracking started from.
-            pose: ``(4, 4)`` pose it ended at.
-        """
-        dist, angle = geometry.pose_difference(prediction, pose)
-        angle = math.degrees(angle)
-        if dist <= self.max_translation and angle <= self.max_rotation_deg:
-            return None
-        return (
-            f"implausible jump from the prediction: {dist:.3f} m, {angle:.1f} deg "
-            f"(limits {self.max_translation} m, {self.max_rotation_deg} deg)"
-        )
+__all__ = ["ImapTracker"]
 
 
 class ImapTracker(FrozenMapTracker):

@@ -1,4 +1,4 @@
-"""Small analytic scenes for the SLAM unit tests.
+"""Small analytic scenes for the SLAM and tracker unit tests.
 
 ``RoomScene`` is a parameter-free SceneNetwork whose density is a sharp sigmoid of
 an exact signed distance (a box room with a sphere and a pillar), and
