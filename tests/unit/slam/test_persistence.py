@@ -208,6 +208,31 @@ def test_old_format_maps_with_registered_targets_still_load(tmp_path, saved_map)
     assert m.updated_payload()["components"]["scene"]["option"] == "imap_mlp"  # re-saved as v2
 
 
+def test_maps_naming_the_trackers_old_places_load_and_rebuild_their_system(tmp_path, saved_map):
+    # maps saved before the trackers moved to ffframework.trackers name the old paths
+    import yaml
+    from omegaconf import OmegaConf
+
+    from ffframework.mapfile.saved import load_saved_map, resolve_component
+
+    data = persistence.load_map(_saved(tmp_path, saved_map))
+    new = "ffframework.trackers.imap.ImapTracker"
+    assert f"_target_: {new}" in data["config"]
+    data["config"] = data["config"].replace(new, "ffframework.slam.tracker.ImapTracker")
+    old_map = _resave(data, tmp_path / "old.pt")
+    assert type(load_saved_map(old_map).scene).__name__ == "ImapMLP"  # export / label
+    cfg = yaml.safe_load(persistence.load_map(old_map)["config"])
+    assert cfg["tracker"]["_target_"] == "ffframework.slam.tracker.ImapTracker"
+    assert resolve_component("tracker", cfg["tracker"])[0] == "imap"  # format 1's way
+    assert persistence.components_payload(cfg)["tracker"]["option"] == "imap"  # re-saved
+    with pytest.warns(FutureWarning, match="has moved to 'ffframework.trackers.imap"):
+        system = OnlineSystem(OmegaConf.create(cfg))  # the map's own config builds its system
+    assert type(system.tracker).__name__ == "ImapTracker"
+    resume_system(system, old_map)
+    system.process_frame(room_frame(2, look_pose(0.04, 0, 0)))
+    assert system.state.counters["frames"] == 3 and 2 in system.state.poses
+
+
 def test_corrupt_map_files_are_one_line_errors(tmp_path, saved_map):
     import random
 
