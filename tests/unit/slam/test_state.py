@@ -151,6 +151,17 @@ def test_the_relocalisation_view_is_a_tracking_state():
         assert hasattr(st, name) and hasattr(view, name), name
 
 
+def test_a_keyframe_is_what_a_frame_to_keyframe_tracker_reads():
+    from ffframework.trackers.base import ReferenceKeyframe
+
+    members = [m for m in vars(ReferenceKeyframe) if not m.startswith("_")]
+    members += list(ReferenceKeyframe.__annotations__)
+    kf = _state().add_keyframe(room_frame(0, look_pose(0, 0, 0)), look_pose(0, 0, 0), None)
+    for name in set(members):
+        assert hasattr(kf, name), name
+    assert kf.hw == tuple(kf.depth.shape) and kf.pose().shape == (4, 4)
+
+
 def test_relocalisation_priors_nearest_keyframes_first_or_all_of_them():
     from ffframework.slam.relocalise import relocalisation_priors
 
