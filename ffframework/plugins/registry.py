@@ -40,8 +40,11 @@ MOVED_TARGETS: dict[str, str] = {
 }
 
 
-def current_target(target: str) -> str:
-    """Where the implementation ``target`` names lives now (:data:`MOVED_TARGETS`)."""
+def current_target(target: Any) -> Any:
+    """Where the implementation ``target`` names lives now (:data:`MOVED_TARGETS`).
+
+    Anything but a moved name (another string, or not a string at all) is returned as is.
+    """
     return MOVED_TARGETS.get(target, target) if isinstance(target, str) else target
 
 
