@@ -6,7 +6,9 @@ an exact signed distance (a box room with a sphere and a pillar), and
 tracking can be tested against a perfect map without training one.
 
 A module of its own (not ``conftest.py``) so that ``from room_scene import ...``
-finds it also when pytest has imported another folder's ``conftest`` first.
+finds it also when pytest has imported another folder's ``conftest`` first; it sits
+next to ``tests/conftest.py``, so ``tests/unit/slam`` and ``tests/unit/trackers`` both
+import it.
 """
 
 from __future__ import annotations

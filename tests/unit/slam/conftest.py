@@ -1,4 +1,4 @@
-"""Fixtures of the SLAM unit tests; the analytic scenes live in ``room_scene.py``."""
+"""Fixtures of the SLAM unit tests; the analytic scenes live in ``tests/room_scene.py``."""
 
 from __future__ import annotations
 
