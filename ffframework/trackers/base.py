@@ -149,9 +149,9 @@ class FrozenMapTracker(Tracker):
 
     Subclasses set ``constant_velocity``, ``n_coarse`` and ``n_fine`` (None keeps the
     renderer's sample counts; others are set on the tracker's own renderer copy through
-    :func:`with_sample_counts`, an error for a renderer that does
-    not declare them) and name themselves in :attr:`label` for error messages. They read
-    the state through :class:`TrackingState` only.
+    :func:`with_sample_counts`, an error for a renderer that does not declare them) and
+    name themselves in :attr:`label` for error messages. They read the state through
+    :class:`TrackingState` only.
     """
 
     label = "tracker"
