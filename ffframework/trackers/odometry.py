@@ -61,6 +61,8 @@ __all__ = [
 ]
 
 REFERENCES = ("model", "keyframe")
+#: ``tracker.method`` -> the name of Open3D's ``t.pipelines.odometry.Method`` member.
+METHODS = {"hybrid": "Hybrid", "point_to_plane": "PointToPlane", "intensity": "Intensity"}
 
 #: Rendered pixels whose accumulated opacity is below this show no surface (invalid depth).
 MIN_OPACITY = 0.5
@@ -301,10 +303,17 @@ class RgbdOdometryTracker(FrozenMapTracker):
         restart: bool = False,
         coarse_depth_diff: float = 0.0,
         multi_start: bool = False,
+        method: str | Sequence[str] = "hybrid",
     ) -> None:
         name = "rgbd_odometry tracker"
         if reference not in REFERENCES:
             raise ValueError(f"{name}: reference must be one of {REFERENCES}, got {reference!r}")
+        methods = [method] if isinstance(method, str) else list(method)
+        if not methods or any(m not in METHODS for m in methods):
+            raise ValueError(
+                f"{name}: method must be one of {tuple(METHODS)} or a non-empty list of "
+                f"them, got {method!r}"
+            )
         iters = [int(i) for i in pyramid_iterations]
         if not iters or min(iters) < 0 or sum(iters) == 0:
             raise ValueError(
@@ -350,6 +359,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         self.restart = bool(restart)
         self.multi_start = bool(multi_start)
         self.coarse_depth_diff = float(coarse_depth_diff)
+        self.methods = methods
         self._snapshot: tuple[Any, Any] | None = None
         self._version = -1
         #: What the last call rendered or used as its reference (for inspection and tests).
@@ -474,7 +484,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         for k, guess in enumerate(starts):
             if k > 0 and best is not None and not self.multi_start:
                 break  # restart only after a failure
-            res, fitness = self._track_from(guess, ref_pose, images, fallback)
+            res, fitness = self._track_methods(guess, ref_pose, images, fallback)
             if res.diverged:
                 failures.append(res.message)
                 continue
@@ -491,8 +501,33 @@ class RgbdOdometryTracker(FrozenMapTracker):
             out.message = f"{failures[0]}; from the previous pose: {failures[1]}"
         return out
 
+    def _track_methods(
+        self, init: Tensor, ref_pose: Tensor, images: tuple[Any, ...], fallback: Tensor
+    ) -> tuple[TrackResult, float]:
+        """:meth:`_track_from` with each residual of ``methods`` in turn, each from the last pose.
+
+        A later stage that fails keeps the earlier stage's result (it is reported, not lost).
+        """
+        done: tuple[TrackResult, float] | None = None
+        for method in self.methods:
+            start = init if done is None else done[0].pose
+            res, fitness = self._track_from(start, ref_pose, images, fallback, method)
+            if res.diverged:
+                if done is None:
+                    return res, fitness
+                done[0].message = f"{method} stage: {res.message}"
+                return done
+            done = (res, fitness)
+        assert done is not None  # methods is never empty
+        return done
+
     def _solve(
-        self, images: tuple[Any, ...], start: Tensor, levels: list[int], depth_diff: float
+        self,
+        images: tuple[Any, ...],
+        start: Tensor,
+        levels: list[int],
+        depth_diff: float,
+        method: str = "hybrid",
     ) -> tuple[Tensor, float, float] | str:
         """Open3D's multi-scale odometry: ``(rel (4, 4) float64, rmse, fitness)`` or why not.
 
@@ -512,7 +547,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
                 depth_scale=1.0,
                 depth_max=depth_max,
                 criteria_list=[odo.OdometryConvergenceCriteria(i) for i in levels],
-                method=odo.Method.Hybrid,
+                method=getattr(odo.Method, METHODS[method]),
                 params=odo.OdometryLossParams(
                     depth_diff, self.depth_huber_delta, self.intensity_huber_delta
                 ),
@@ -525,7 +560,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
             return "non-finite odometry result"
         return rel, rmse, fitness
 
-    def _coarse_start(self, images: tuple[Any, ...], start: Tensor) -> Tensor:
+    def _coarse_start(self, images: tuple[Any, ...], start: Tensor, method: str) -> Tensor:
         """``start`` refined on half-size images with a wide correspondence gate.
 
         A step of 10+ cm leaves most points further than ``depth_diff`` from their
@@ -539,13 +574,18 @@ class RgbdOdometryTracker(FrozenMapTracker):
         ref_small = downscale_rgbd(ref_rgb, ref_depth, intr, 2, gate)
         coarse = (small[0], small[1], ref_small[0], ref_small[1], small[2], depth_max)
         levels = self.levels(int(small[1].shape[1]))
-        solved = self._solve(coarse, start, levels, gate)
+        solved = self._solve(coarse, start, levels, gate, method)
         if isinstance(solved, str) or solved[2] < self.min_fitness:
             return start
         return solved[0]
 
     def _track_from(
-        self, init: Tensor, ref_pose: Tensor, images: tuple[Any, ...], fallback: Tensor
+        self,
+        init: Tensor,
+        ref_pose: Tensor,
+        images: tuple[Any, ...],
+        fallback: Tensor,
+        method: str = "hybrid",
     ) -> tuple[TrackResult, float]:
         """Odometry from ``init`` with the acceptance tests of the module doc, and its fitness."""
         levels = self.levels(int(images[1].shape[1]))
@@ -559,8 +599,8 @@ class RgbdOdometryTracker(FrozenMapTracker):
 
         start = geometry.invert_pose(ref_pose) @ nearest_rigid(init)
         if self.coarse_depth_diff > 0:
-            start = self._coarse_start(images, start)
-        solved = self._solve(images, start, levels, self.depth_diff)
+            start = self._coarse_start(images, start, method)
+        solved = self._solve(images, start, levels, self.depth_diff, method)
         if isinstance(solved, str):
             return fail(solved)
         rel, rmse, fitness = solved

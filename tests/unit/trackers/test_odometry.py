@@ -135,6 +135,19 @@ def test_recovers_a_real_relative_pose(office, name):
     assert err < start / 2, (start, err)
 
 
+@pytest.mark.parametrize("method", ["hybrid", "point_to_plane", "intensity"])
+def test_every_residual_recovers_a_real_relative_pose(office, method):
+    st = _state(office)
+    frame = office[2]
+    tracker = _odometry(reference="keyframe", method=method)
+    assert tracker.method == method
+    res = tracker.track(frame, st)
+    assert not res.diverged, res.message
+    # start 8.0 cm of mean point displacement (see above); the residuals differ, each
+    # must at least halve it
+    assert _point_error(frame, res.pose) < _point_error(frame, office[0].pose_gt) / 2
+
+
 def _track_run(office, tracker):
     st = _state(office)
     poses = [office[0].pose_gt]
@@ -319,6 +332,7 @@ def test_nearest_rigid_projects_onto_rotations():
         ({"depth_diff": 0}, "depth_diff"),
         ({"min_fitness": 1.5}, "min_fitness"),
         ({"coarse_depth_diff": -0.1}, "coarse_depth_diff"),
+        ({"method": "icp"}, "method"),
     ],
 )
 def test_bad_settings(kw, msg):
