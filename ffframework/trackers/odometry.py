@@ -303,17 +303,15 @@ class RgbdOdometryTracker(FrozenMapTracker):
         restart: bool = False,
         coarse_depth_diff: float = 0.0,
         multi_start: bool = False,
-        method: str | Sequence[str] = "hybrid",
+        method: str = "hybrid",
+        refine: str | None = None,
     ) -> None:
         name = "rgbd_odometry tracker"
         if reference not in REFERENCES:
             raise ValueError(f"{name}: reference must be one of {REFERENCES}, got {reference!r}")
-        methods = [method] if isinstance(method, str) else list(method)
-        if not methods or any(m not in METHODS for m in methods):
-            raise ValueError(
-                f"{name}: method must be one of {tuple(METHODS)} or a non-empty list of "
-                f"them, got {method!r}"
-            )
+        for key, val in (("method", method), ("refine", refine)):
+            if val not in METHODS and not (key == "refine" and val is None):
+                raise ValueError(f"{name}: {key} must be one of {tuple(METHODS)}, got {val!r}")
         iters = [int(i) for i in pyramid_iterations]
         if not iters or min(iters) < 0 or sum(iters) == 0:
             raise ValueError(
@@ -359,7 +357,10 @@ class RgbdOdometryTracker(FrozenMapTracker):
         self.restart = bool(restart)
         self.multi_start = bool(multi_start)
         self.coarse_depth_diff = float(coarse_depth_diff)
-        self.methods = methods
+        self.method = method
+        self.refine = refine
+        #: The residuals solved in turn, each from the previous one's pose.
+        self.methods = [method] + ([refine] if refine is not None else [])
         self._snapshot: tuple[Any, Any] | None = None
         self._version = -1
         #: What the last call rendered or used as its reference (for inspection and tests).

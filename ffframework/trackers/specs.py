@@ -126,6 +126,10 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
             correspondence gate (metres), for steps of 10+ cm; 0 = off.
         multi_start: Track every frame from the prediction and from the previous pose and
             keep the result with more inlier pixels (twice the odometry's cost).
+        method: Open3D's residual: ``hybrid`` (point-to-plane depth and intensity),
+            ``point_to_plane`` (depth only) or ``intensity`` (colour only).
+        refine: A second solve with this residual, started from the first one's pose
+            (null: none).
     """
 
     _target_: str = "ffframework.trackers.odometry.RgbdOdometryTracker"
@@ -141,6 +145,8 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
     restart: bool = False
     coarse_depth_diff: float = 0.0
     multi_start: bool = False
+    method: str = "hybrid"
+    refine: str | None = None
 
 
 @dataclass
