@@ -304,7 +304,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         coarse_depth_diff: float = 0.0,
         multi_start: bool = False,
         method: str = "hybrid",
-        refine: str | None = None,
+        refine: str | None = "point_to_plane",
     ) -> None:
         name = "rgbd_odometry tracker"
         if reference not in REFERENCES:

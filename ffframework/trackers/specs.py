@@ -146,7 +146,7 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
     coarse_depth_diff: float = 0.0
     multi_start: bool = False
     method: str = "hybrid"
-    refine: str | None = None
+    refine: str | None = "point_to_plane"
 
 
 @dataclass
