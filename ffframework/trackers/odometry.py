@@ -8,7 +8,9 @@ tensor multi-scale RGB-D odometry
 (``open3d.t.pipelines.odometry.rgbd_odometry_multi_scale``, hybrid loss: Huber
 point-to-plane depth and intensity residuals, Park, Zhou and Koltun's "Colored
 point cloud registration revisited", ICCV 2017), a Gauss-Newton solve on an image
-pyramid:
+pyramid, by default followed by a depth-only (point-to-plane) solve from its pose
+(``method``/``refine``: the intensity term drags poses off on motion-blurred footage,
+``docs/benchmarks.md``, "Odometry residuals"):
 
 * ``reference=keyframe`` (the default): the current frame against the newest
   keyframe (its sensor depth and colour at its mapper-optimised pose), started from
@@ -277,6 +279,10 @@ class RgbdOdometryTracker(FrozenMapTracker):
         coarse_depth_diff: When > 0, a first solve on half-size images admits
             correspondences up to this many metres apart (a wide gate for steps of
             10+ cm), and the main solve starts from its result; 0 = off.
+        method: Open3D's residual (:data:`METHODS`): ``hybrid`` (point-to-plane depth and
+            intensity), ``point_to_plane`` or ``intensity``.
+        refine: A second solve with this residual from the first one's pose, or None; a
+            refinement that fails keeps the first solve's pose (its message says so).
     """
 
     label = "rgbd_odometry tracker"
