@@ -1,7 +1,7 @@
 import pytest
 from room_scene import look_pose, room_frame
 
-from ffframework.bench.slam import PingPong, peak_rss_mb, per_frame_curve, reset_peak_rss, table
+from ffframework.bench.slam import PingPong, per_frame_curve, table
 
 
 class _Seq:
@@ -62,20 +62,35 @@ def test_per_frame_curve_means_each_part_of_the_run():
     assert per_frame_curve([]) == []
 
 
+_PEAK_RSS_CHECK = """
+from ffframework.bench.slam import peak_rss_mb, reset_peak_rss
+reset_peak_rss()
+before = peak_rss_mb()
+blob = bytearray(200 * 2**20)  # touched: 200 MiB resident
+blob[::4096] = b"x" * len(blob[::4096])
+grown = peak_rss_mb()
+del blob
+reset = reset_peak_rss()
+after = peak_rss_mb()
+print(before, grown, after if reset else -1.0)
+"""
+
+
 def test_peak_rss_is_reported_and_reset_per_case():
+    import subprocess
     import sys
 
     if not sys.platform.startswith("linux"):
         pytest.skip("per-case peak memory needs Linux's /proc")
-    reset_peak_rss()
-    before = peak_rss_mb()
-    blob = bytearray(200 * 2**20)  # touched: 200 MiB resident
-    blob[::4096] = b"x" * len(blob[::4096])
-    grown = peak_rss_mb()
-    del blob
+    # a fresh interpreter: in a worker that earlier tests left with freed but resident
+    # memory, the allocator can place the 200 MiB there and the peak does not move
+    out = subprocess.run(
+        [sys.executable, "-c", _PEAK_RSS_CHECK], capture_output=True, text=True, check=True
+    ).stdout.split()
+    before, grown, after = (float(v) for v in out)
     assert grown >= before + 150
-    if reset_peak_rss():
-        assert peak_rss_mb() < grown - 150
+    if after >= 0:
+        assert after < grown - 150
 
 
 def test_bad_arguments_are_refused_naming_the_option(tmp_path, capsys):
