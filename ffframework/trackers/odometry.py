@@ -518,7 +518,10 @@ class RgbdOdometryTracker(FrozenMapTracker):
         done: tuple[TrackResult, float] | None = None
         for method in self.methods:
             start = init if done is None else done[0].pose
-            res, fitness = self._track_from(start, ref_pose, images, fallback, method)
+            # the coarse wide-gate start is for the first solve's large steps only
+            res, fitness = self._track_from(
+                start, ref_pose, images, fallback, method, coarse=done is None
+            )
             if res.diverged:
                 if done is None:
                     return res, fitness
@@ -593,8 +596,12 @@ class RgbdOdometryTracker(FrozenMapTracker):
         images: tuple[Any, ...],
         fallback: Tensor,
         method: str = "hybrid",
+        coarse: bool = True,
     ) -> tuple[TrackResult, float]:
-        """Odometry from ``init`` with the acceptance tests of the module doc, and its fitness."""
+        """Odometry from ``init`` with the acceptance tests of the module doc, and its fitness.
+
+        ``coarse``: run the ``coarse_depth_diff`` stage first (when it is on).
+        """
         levels = self.levels(int(images[1].shape[1]))
         n_iter = sum(levels)
 
@@ -605,7 +612,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
             return res, 0.0
 
         start = geometry.invert_pose(ref_pose) @ nearest_rigid(init)
-        if self.coarse_depth_diff > 0:
+        if coarse and self.coarse_depth_diff > 0:
             start = self._coarse_start(images, start, method)
         solved = self._solve(images, start, levels, self.depth_diff, method)
         if isinstance(solved, str):

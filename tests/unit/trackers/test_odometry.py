@@ -172,6 +172,22 @@ def test_a_failed_refinement_keeps_the_first_solve(office, monkeypatch):
     assert torch.allclose(res.pose, alone.pose, atol=1e-3)
 
 
+def test_the_wide_gate_start_runs_before_the_first_solve_only(office, monkeypatch):
+    st = _state(office)
+    tracker = _odometry(reference="keyframe", coarse_depth_diff=0.2, refine="point_to_plane")
+    coarse = tracker._coarse_start
+    calls: list[str] = []
+
+    def counted(images, start, method):
+        calls.append(method)
+        return coarse(images, start, method)
+
+    monkeypatch.setattr(tracker, "_coarse_start", counted)
+    res = tracker.track(office[2], st)
+    assert not res.diverged, res.message
+    assert calls == ["hybrid"]  # not again before the refinement
+
+
 def _track_run(office, tracker):
     st = _state(office)
     poses = [office[0].pose_gt]
