@@ -537,7 +537,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         start: Tensor,
         levels: list[int],
         depth_diff: float,
-        method: str = "hybrid",
+        method: str,
     ) -> tuple[Tensor, float, float] | str:
         """Open3D's multi-scale odometry: ``(rel (4, 4) float64, rmse, fitness)`` or why not.
 
@@ -595,7 +595,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         ref_pose: Tensor,
         images: tuple[Any, ...],
         fallback: Tensor,
-        method: str = "hybrid",
+        method: str,
         coarse: bool = True,
     ) -> tuple[TrackResult, float]:
         """Odometry from ``init`` with the acceptance tests of the module doc, and its fitness.

@@ -159,7 +159,7 @@ def test_a_failed_refinement_keeps_the_first_solve(office, monkeypatch):
     tracker = _odometry(reference="keyframe", refine="point_to_plane")
     solve = tracker._solve
 
-    def refine_fails(images, start, levels, depth_diff, method="hybrid"):
+    def refine_fails(images, start, levels, depth_diff, method):
         if method == "point_to_plane":
             return "odometry failed: no correspondences"
         return solve(images, start, levels, depth_diff, method)
