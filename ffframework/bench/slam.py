@@ -187,6 +187,7 @@ def run_case(
         torch.set_num_threads(threads)
     wall_s = time.perf_counter() - t0
     cpu_s = time.process_time() - cpu0
+    system.finish()  # after the clocks: its time is the record's final_s, not per frame
     m = system.metrics()
     peak_rss = peak_rss_mb()  # of the run itself, before the fidelity readout
     scores = None
@@ -294,6 +295,7 @@ def _case_record(
         "map_round_ms": 1000 * _mean(timings["map"]),
         "features_ms": m["features_ms"],
         "bootstrap_s": m["bootstrap_s"],
+        "final_s": m.get("final_s"),  # the final pass, after the stream (outside wall_s)
         "wall_s": wall_s,
         "ms_per_frame": 1000 * wall_s / m["frames"] if m["frames"] else None,
         # CPU time of all the process's threads: on a machine shared with other work the

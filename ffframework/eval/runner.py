@@ -357,6 +357,7 @@ def run_fused(
         description=description,
         before_frame=before_frame,
     )
+    system.finish()
     run_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     preds = _final_predictions(

@@ -449,10 +449,40 @@ class Mapper:
             Mean of each loss term over the steps that ran, ``steps`` and ``skipped``.
         """
         n = self.cfg.iterations if iterations is None else int(iterations)
+        out = self._run_steps(n, lambda: self.window(current))
+        if n > 0:
+            self.state.count("mapping_rounds")
+        return out
+
+    def uniform_window(self) -> list[Keyframe]:
+        """``window`` keyframes drawn uniformly, without replacement, from all of them."""
+        kfs = self.state.keyframe_list()
+        m = min(self.cfg.window, len(kfs))
+        if m == 0:
+            return []
+        gen = self.state.generator("final_pass", "cpu")
+        return [kfs[int(i)] for i in torch.randperm(len(kfs), generator=gen)[:m]]
+
+    def final_pass(self, iterations: int | None = None) -> dict[str, float]:
+        """``final_iterations`` steps on uniform keyframe windows, once the sequence has ended.
+
+        Every keyframe then weighs the same in the map that is read out, where the online
+        windows favour the newest views (:meth:`window`).
+
+        Returns:
+            Mean of each loss term over the steps that ran, ``steps`` and ``skipped``.
+        """
+        n = self.cfg.final_iterations if iterations is None else int(iterations)
+        out = self._run_steps(n, self.uniform_window)
+        self.state.count("final_steps", int(out["steps"]))
+        return out
+
+    def _run_steps(self, n: int, next_window: Callable[[], list[Keyframe]]) -> dict[str, float]:
+        """Up to ``n`` steps, each on ``next_window()``; the mean of each loss term over them."""
         acc: dict[str, float] = {}
         done = skipped = 0
         for _ in range(n):
-            win = self.window(current)
+            win = next_window()
             if not win:
                 break
             s = self.step(win)
@@ -465,8 +495,6 @@ class Mapper:
                     acc[k] = acc.get(k, 0.0) + v
         out = {k: v / max(done, 1) for k, v in acc.items()}
         out.update(steps=float(done), skipped=float(skipped))
-        if n > 0:
-            self.state.count("mapping_rounds")
         return out
 
     def bootstrap(self, iterations: int | None = None) -> dict[str, float]:

@@ -40,6 +40,10 @@ class MapperConfig:
         grid: ``[Gy, Gx]`` regions of image active sampling.
         uniform_fraction: Share of samples drawn uniformly regardless of region losses.
         backup_every: Steps between copies of the parameters used to undo a corrupting step.
+        final_iterations: Steps once the sequence has ended
+            (:meth:`ffframework.slam.system.OnlineSystem.finish`), each on ``window``
+            keyframes drawn uniformly from all of them: the online windows always hold the
+            current frame and the newest keyframe, so the map leans to the last views.
     """
 
     iterations: int = 3
@@ -56,6 +60,7 @@ class MapperConfig:
     grid: list[int] = field(default_factory=lambda: [8, 8])
     uniform_fraction: float = 0.2
     backup_every: int = 10
+    final_iterations: int = 0
 
     def __post_init__(self) -> None:
         for name in (
@@ -63,6 +68,7 @@ class MapperConfig:
             "bootstrap_iterations",
             "rays_per_frame",
             "feature_rays_per_frame",
+            "final_iterations",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"mapper.{name} must be >= 0, got {getattr(self, name)}")

@@ -175,6 +175,8 @@ def run_metrics(system: Any) -> dict[str, Any]:
         "mapping_rounds": c["mapping_rounds"],
         "mapping_steps": c["mapping_steps"],
         "mapping_steps_skipped": c["mapping_steps_skipped"],
+        "final_steps": c.get("final_steps", 0),
+        "final_s": sum(timings["final"]) if timings.get("final") else None,
         "keyframes_evicted": c["keyframes_evicted"],
         "depth_values_invalidated": c["depth_values_invalidated"],
         "depth_values_out_of_range": c.get("depth_values_out_of_range", 0),

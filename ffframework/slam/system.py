@@ -148,13 +148,15 @@ class OnlineSystem:
 
         self.hooks: list[FrameHook] = []
         self.visualizers: list[Visualizer] = []
-        #: Seconds per call: ``track``, ``map`` (rounds), ``bootstrap``, ``features``, ``frame``.
+        #: Seconds per call: ``track``, ``map`` (rounds), ``bootstrap``, ``features``,
+        #: ``frame``, ``final`` (:meth:`finish`).
         self.timings: dict[str, list[float]] = {
             "track": [],
             "map": [],
             "bootstrap": [],
             "features": [],
             "frame": [],
+            "final": [],
         }
         self.gt_poses: dict[int, Tensor] = {}
         self.next_frame = 0
@@ -435,6 +437,26 @@ class OnlineSystem:
         t0 = time.perf_counter()
         stats = self.mapper.run(current, iterations)
         self.timings["map"].append(time.perf_counter() - t0)
+        if "loss" in stats and math.isfinite(stats["loss"]):
+            self.last_loss = stats["loss"]
+        return stats
+
+    def finish(self) -> dict[str, float]:
+        """The sequence has ended: ``mapper.final_iterations`` steps on uniform keyframe windows.
+
+        Called once by whoever ran the loop (``ffusion run``, ``ffusion eval``, ``bench slam``)
+        when the stream ended normally, before the map is saved or read out. Nothing runs
+        without keyframes or while tracking is lost (the newest poses are unknown then).
+
+        Returns:
+            The pass's mean loss terms, ``steps`` and ``skipped`` (empty when nothing ran).
+        """
+        if self.state.num_keyframes == 0 or self.lost or self.mapper.cfg.final_iterations == 0:
+            return {}
+        self.fill_keyframe_features()
+        t0 = time.perf_counter()
+        stats = self.mapper.final_pass()
+        self.timings["final"].append(time.perf_counter() - t0)
         if "loss" in stats and math.isfinite(stats["loss"]):
             self.last_loss = stats["loss"]
         return stats

@@ -181,7 +181,8 @@ SPECS: list[PluginSpec] = [
         "tracker",
         "rgbd_odometry",
         RgbdOdometryTrackerConfig,
-        "Open3D multi-scale RGB-D odometry (hybrid loss) against a rendered map view or keyframe",
+        "Open3D multi-scale RGB-D odometry (hybrid, then point-to-plane refinement) against a "
+        "rendered map view or keyframe",
         smoke_overrides={"pyramid_iterations": [2, 1], "width": 40},
     ),
     PluginSpec(

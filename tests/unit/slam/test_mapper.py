@@ -209,3 +209,43 @@ def test_feature_targets_are_cell_centres_with_their_own_features():
     on_centres = torch.isclose(uv[:, :1], u).any(1) & torch.isclose(uv[:, 1:], v).any(1)
     # the targets sit on cell centres
     assert bool(on_centres.all())
+
+
+def test_final_pass_weighs_every_keyframe_the_same(monkeypatch):
+    st, mapper = _setup(final_iterations=300)
+    for i in range(6):
+        st.add_keyframe(room_frame(i, look_pose(0.05 * i, 0, 0)), look_pose(0.05 * i, 0, 0), None)
+    newest = st.keyframe_list()[-1].id
+    assert all(newest in {k.id for k in mapper.window(None)} for _ in range(20))
+    seen: list[list[int]] = []
+
+    def record(window):
+        seen.append([k.id for k in window])
+        return {"loss": 1.0, "steps": 1.0}
+
+    monkeypatch.setattr(mapper, "step", record)
+    out = mapper.final_pass()
+    assert out["steps"] == 300 and len(seen) == 300
+    assert all(len(w) == 3 and len(set(w)) == 3 for w in seen)
+    counts = [sum(kf.id in w for w in seen) for kf in st.keyframe_list()]
+    # each keyframe is in a window with p = 1/2: 150 of 300 expected, sd 8.7
+    assert all(100 < c < 200 for c in counts), counts
+    assert sum(newest in w for w in seen) < 250  # not in every window, unlike the online ones
+    assert st.counters["final_steps"] == 300 and st.counters["mapping_rounds"] == 0
+
+
+def test_final_pass_fits_the_keyframes_it_draws():
+    st, mapper = _setup()
+    kfs = [
+        st.add_keyframe(
+            room_frame(i, look_pose(0.1 * i, 0, 0)), look_pose(0.1 * i, 0, 0), _features(i)
+        )
+        for i in range(3)
+    ]
+    before = [_err(st, kf) for kf in kfs]
+    out = mapper.final_pass(40)
+    after = [_err(st, kf) for kf in kfs]
+    assert out["steps"] == 40 and {"depth", "feature", "loss"} <= set(out)
+    assert all(a < b for a, b in zip(after, before, strict=True)), (before, after)
+    empty_st, empty = _setup(final_iterations=5)
+    assert empty.final_pass() == {"steps": 0.0, "skipped": 0.0}

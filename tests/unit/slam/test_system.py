@@ -249,3 +249,23 @@ def test_lockstep_maps_at_its_own_rate_and_keyframes_add_no_rounds():
     assert m["mapping_rounds"] == 3
     # keyframes (each once) + the current frames of the rounds that are not keyframes
     assert len(s.timings["features"]) == len(keyframes) + len(set(rounds) - set(keyframes))
+
+
+def test_finish_runs_the_final_pass_once_the_sequence_has_ended():
+    cfg = small_cfg()
+    cfg.mapper.final_iterations = 7
+    s = OnlineSystem(cfg)
+    run_lockstep(s, RoomSequence(4), progress=False)
+    steps = s.metrics()["mapping_steps"]
+    assert s.metrics()["final_steps"] == 0 and s.metrics()["final_s"] is None
+    out = s.finish()
+    m = s.metrics()
+    assert out["steps"] == 7 and m["final_steps"] == 7 and m["final_s"] > 0
+    assert m["mapping_steps"] == steps + 7
+    s.lost = True  # the newest poses are unknown: nothing to refine on
+    assert s.finish() == {} and s.metrics()["final_steps"] == 7
+    off_cfg = small_cfg()
+    off_cfg.mapper.final_iterations = 0
+    off = OnlineSystem(off_cfg)
+    run_lockstep(off, RoomSequence(2), progress=False)
+    assert off.finish() == {} and off.metrics()["final_steps"] == 0
