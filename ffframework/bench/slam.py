@@ -64,7 +64,18 @@ SEQUENCES: dict[str, tuple[str, ...]] = {
     "sun3d-office-b": ("dataset=threedmatch",),
     "icl-livingroom-micro": ("dataset=open3d_recon",),
     "tum-fr1-xyz": ("dataset=tum",),
+    # not in ../shared/data: a long generated orbit for runs at constant cost, made first
+    # with e.g. `ffusion synth frames=2000 orbit_degrees=2500 out=DATA/synthetic-orbit`
+    "synthetic-orbit": ("dataset=synthetic",),
 }
+
+#: Sequences run when ``--sequences`` is not given (the real ones).
+DEFAULT_SEQUENCES: tuple[str, ...] = (
+    "sun3d-office-a",
+    "sun3d-office-b",
+    "icl-livingroom-micro",
+    "tum-fr1-xyz",
+)
 
 #: Settings of every case (the CPU configuration of ``conf/run.yaml`` is used as is;
 #: these only fix what the benchmark needs; one torch thread per thread of the loop).
@@ -458,8 +469,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--sequences",
-        default=",".join(SEQUENCES),
-        help="comma-separated sequences (default: all of them)",
+        default=",".join(DEFAULT_SEQUENCES),
+        help="comma-separated sequences (default: the real ones; also synthetic-orbit, a scene "
+        "generated into --data by ffusion synth)",
     )
     p.add_argument("--skip-lockstep", action="store_true")
     p.add_argument("--skip-realtime", action="store_true")

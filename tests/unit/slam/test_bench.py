@@ -105,3 +105,25 @@ def test_bad_arguments_are_refused_naming_the_option(tmp_path, capsys):
     assert main(["--sequences", "tum-fr1-xyz", "--data", str(tmp_path), *out]) == 2
     assert "not found under" in capsys.readouterr().out
     assert not (tmp_path / "x.json").exists()
+
+
+def test_a_generated_orbit_is_a_sequence_of_its_own(tmp_path):
+    import json
+
+    from ffframework.bench.slam import DEFAULT_SEQUENCES, main
+    from ffframework.datasets.synthetic import generate_scene
+
+    assert "synthetic-orbit" not in DEFAULT_SEQUENCES  # not in ../shared/data: made first
+    scene = {"width": 80, "height": 60, "frames": 5, "orbit_degrees": 10.0, "seed": 0}
+    generate_scene(tmp_path / "data" / "synthetic-orbit", scene)
+    out = tmp_path / "orbit.json"
+    argv = ["--data", str(tmp_path / "data"), "--sequences", "synthetic-orbit", "--frames", "4"]
+    argv += ["--trackers", "rgbd_odometry", "--skip-realtime", "--no-fidelity", "--out", str(out)]
+    argv += ["features=false", "mapper.bootstrap_iterations=5", "mapper.iterations=1"]
+    argv += ["mapper.final_iterations=3"]
+    assert main(argv) == 0
+    (rec,) = json.loads(out.read_text())["records"]
+    assert rec["sequence"] == "synthetic-orbit" and rec["frames"] == 4
+    assert rec["ate_rmse_cm"] is not None and rec["ate_rmse_cm"] >= 0
+    assert len(rec["frame_ms_curve"]) == 4
+    assert rec["final_s"] > 0  # the final pass ran, after the clocks of the frames
