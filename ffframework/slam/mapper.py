@@ -463,8 +463,13 @@ class Mapper:
         gen = self.state.generator("final_pass", "cpu")
         return [kfs[int(i)] for i in torch.randperm(len(kfs), generator=gen)[:m]]
 
+    def final_steps(self) -> int:
+        """Steps of the final pass: ``final_iterations`` + ``final_share`` x the online steps."""
+        online = self.state.counters.get("mapping_rounds", 0) * self.cfg.iterations
+        return int(self.cfg.final_iterations) + round(float(self.cfg.final_share) * online)
+
     def final_pass(self, iterations: int | None = None) -> dict[str, float]:
-        """``final_iterations`` steps on uniform keyframe windows, once the sequence has ended.
+        """:meth:`final_steps` steps on uniform keyframe windows, once the sequence has ended.
 
         Every keyframe then weighs the same in the map that is read out, where the online
         windows favour the newest views (:meth:`window`).
@@ -472,7 +477,7 @@ class Mapper:
         Returns:
             Mean of each loss term over the steps that ran, ``steps`` and ``skipped``.
         """
-        n = self.cfg.final_iterations if iterations is None else int(iterations)
+        n = self.final_steps() if iterations is None else int(iterations)
         self._sync_optimizer()
         assert self.optimizer is not None
         base = [g["lr"] for g in self.optimizer.param_groups]

@@ -44,6 +44,9 @@ class MapperConfig:
             (:meth:`ffframework.slam.system.OnlineSystem.finish`), each on ``window``
             keyframes drawn uniformly from all of them: the online windows always hold the
             current frame and the newest keyframe, so the map leans to the last views.
+        final_share: More final-pass steps, as a share of the online rounds' steps
+            (``mapping_rounds x iterations``), so the pass scales with the run: a run of few
+            keyframes gets few steps and is not fitted to those views alone.
         final_lr_end: Learning-rate factor of the final pass's last step; the factor falls
             linearly from 1 over the pass, so the map settles where every view pulls it
             instead of where the last windows left it (1: a constant rate).
@@ -64,6 +67,7 @@ class MapperConfig:
     uniform_fraction: float = 0.2
     backup_every: int = 10
     final_iterations: int = 0
+    final_share: float = 0.0
     final_lr_end: float = 1.0
 
     def __post_init__(self) -> None:
@@ -84,6 +88,8 @@ class MapperConfig:
             raise ValueError(
                 f"mapper: need lr > 0 and pose_lr >= 0, got lr={self.lr}, pose_lr={self.pose_lr}"
             )
+        if not self.final_share >= 0:
+            raise ValueError(f"mapper.final_share must be >= 0, got {self.final_share}")
         if not 0 < self.final_lr_end <= 1:
             raise ValueError(f"mapper.final_lr_end must be in (0, 1], got {self.final_lr_end}")
         if len(self.grid) != 2 or min(self.grid) < 1:

@@ -442,7 +442,7 @@ class OnlineSystem:
         return stats
 
     def finish(self) -> dict[str, float]:
-        """The sequence has ended: ``mapper.final_iterations`` steps on uniform keyframe windows.
+        """The sequence has ended: the mapper's final pass on uniform keyframe windows.
 
         Called once by whoever ran the loop (``ffusion run``, ``ffusion eval``, ``bench slam``)
         when the stream ended normally, before the map is saved or read out. Nothing runs
@@ -451,7 +451,7 @@ class OnlineSystem:
         Returns:
             The pass's mean loss terms, ``steps`` and ``skipped`` (empty when nothing ran).
         """
-        if self.state.num_keyframes == 0 or self.lost or self.mapper.cfg.final_iterations == 0:
+        if self.state.num_keyframes == 0 or self.lost or self.mapper.final_steps() == 0:
             return {}
         self.fill_keyframe_features()
         t0 = time.perf_counter()

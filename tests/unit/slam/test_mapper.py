@@ -272,3 +272,16 @@ def test_final_pass_lowers_the_learning_rate_linearly_and_restores_it(monkeypatc
     assert [g["lr"] for g in mapper.optimizer.param_groups] == base
     with pytest.raises(ValueError, match="final_lr_end"):
         MapperConfig(final_lr_end=0.0)
+
+
+def test_final_share_scales_the_pass_with_the_online_steps():
+    st, mapper = _setup(iterations=4, final_iterations=2, final_share=0.25)
+    for i in range(3):
+        st.add_keyframe(room_frame(i, look_pose(0.05 * i, 0, 0)), look_pose(0.05 * i, 0, 0), None)
+    assert mapper.final_steps() == 2  # no round yet
+    for _ in range(5):
+        mapper.run(None, 1)  # a round counts as `iterations` steps, whatever it ran
+    assert mapper.final_steps() == 2 + 5  # 0.25 x 5 rounds x 4
+    assert mapper.final_pass()["steps"] == 7
+    with pytest.raises(ValueError, match="final_share"):
+        MapperConfig(final_share=-0.1)
