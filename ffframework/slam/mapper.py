@@ -478,44 +478,18 @@ class Mapper:
             Mean of each loss term over the steps that ran, ``steps`` and ``skipped``.
         """
         n = self.final_steps() if iterations is None else int(iterations)
-        self._sync_optimizer()
-        assert self.optimizer is not None
-        base = [g["lr"] for g in self.optimizer.param_groups]
-        end = float(self.cfg.final_lr_end)
-
-        def scale(i: int) -> None:
-            """The i-th step's rate: a factor falling linearly from 1 to ``final_lr_end``."""
-            f = 1.0 if n <= 1 else 1.0 + (end - 1.0) * i / (n - 1)
-            assert self.optimizer is not None
-            for g, lr in zip(self.optimizer.param_groups, base, strict=False):
-                g["lr"] = lr * f
-
-        try:
-            out = self._run_steps(n, self.uniform_window, before_step=scale)
-        finally:
-            for g, lr in zip(self.optimizer.param_groups, base, strict=False):
-                g["lr"] = lr
+        out = self._run_steps(n, self.uniform_window)
         self.state.count("final_steps", int(out["steps"]))
         return out
 
-    def _run_steps(
-        self,
-        n: int,
-        next_window: Callable[[], list[Keyframe]],
-        before_step: Callable[[int], None] | None = None,
-    ) -> dict[str, float]:
-        """Up to ``n`` steps, each on ``next_window()``; the mean of each loss term over them.
-
-        ``before_step(i)`` runs before the i-th step (e.g. to set its learning rate).
-        """
+    def _run_steps(self, n: int, next_window: Callable[[], list[Keyframe]]) -> dict[str, float]:
+        """Up to ``n`` steps, each on ``next_window()``; the mean of each loss term over them."""
         acc: dict[str, float] = {}
         done = skipped = 0
-        for i in range(n):
+        for _ in range(n):
             win = next_window()
             if not win:
                 break
-            if before_step is not None:
-                before_step(i)
             s = self.step(win)
             if s.get("skipped", 0.0):
                 skipped += 1

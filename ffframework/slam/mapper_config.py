@@ -47,9 +47,6 @@ class MapperConfig:
         final_share: More final-pass steps, as a share of the online rounds' steps
             (``mapping_rounds x iterations``), so the pass scales with the run: a run of few
             keyframes gets few steps and is not fitted to those views alone.
-        final_lr_end: Learning-rate factor of the final pass's last step; the factor falls
-            linearly from 1 over the pass, so the map settles where every view pulls it
-            instead of where the last windows left it (1: a constant rate).
     """
 
     iterations: int = 3
@@ -68,7 +65,6 @@ class MapperConfig:
     backup_every: int = 10
     final_iterations: int = 0
     final_share: float = 0.0
-    final_lr_end: float = 1.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -90,7 +86,5 @@ class MapperConfig:
             )
         if not self.final_share >= 0:
             raise ValueError(f"mapper.final_share must be >= 0, got {self.final_share}")
-        if not 0 < self.final_lr_end <= 1:
-            raise ValueError(f"mapper.final_lr_end must be in (0, 1], got {self.final_lr_end}")
         if len(self.grid) != 2 or min(self.grid) < 1:
             raise ValueError(f"mapper.grid must be two positive ints, got {self.grid}")

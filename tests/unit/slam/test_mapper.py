@@ -251,29 +251,6 @@ def test_final_pass_fits_the_keyframes_it_draws():
     assert empty.final_pass() == {"steps": 0.0, "skipped": 0.0}
 
 
-def test_final_pass_lowers_the_learning_rate_linearly_and_restores_it(monkeypatch):
-    st, mapper = _setup(final_iterations=5, final_lr_end=0.2, pose_lr=0.01)
-    for i in range(3):
-        st.add_keyframe(room_frame(i, look_pose(0.05 * i, 0, 0)), look_pose(0.05 * i, 0, 0), None)
-    mapper.run(None, 1)
-    base = [g["lr"] for g in mapper.optimizer.param_groups]
-    rates: list[list[float]] = []
-
-    def record(window):
-        rates.append(
-            [g["lr"] / b for g, b in zip(mapper.optimizer.param_groups, base, strict=True)]
-        )
-        return {"loss": 1.0}
-
-    monkeypatch.setattr(mapper, "step", record)
-    mapper.final_pass()
-    assert [round(r[0], 6) for r in rates] == [1.0, 0.8, 0.6, 0.4, 0.2]
-    assert all(len(set(round(x, 9) for x in r)) == 1 for r in rates)  # every group alike
-    assert [g["lr"] for g in mapper.optimizer.param_groups] == base
-    with pytest.raises(ValueError, match="final_lr_end"):
-        MapperConfig(final_lr_end=0.0)
-
-
 def test_final_share_scales_the_pass_with_the_online_steps():
     st, mapper = _setup(iterations=4, final_iterations=2, final_share=0.25)
     for i in range(3):
