@@ -156,10 +156,6 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
         seed: Seed of the random initialisation when ``pretrained=False``.
         fuse: Fold BatchNorm into the convolutions after loading (the same function up to
             float rounding, faster).
-        pad: Pixels of reflection padding added on every side before the network (a
-            multiple of 32); the ``pad / 32`` cells they add at each border are cropped
-            from the output, so the map keeps its size while its border cells see mirrored
-            image content instead of the network's zero padding (0 = off).
     """
 
     def __init__(
@@ -172,7 +168,6 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
         seed: int = 0,
         fuse: bool = True,
         min_width: int = 640,
-        pad: int = 0,
     ) -> None:
         super().__init__()
         if variant not in VARIANTS:
@@ -211,9 +206,6 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
             raise ValueError(f"{self.name}: min_width must be >= 0, got {min_width}")
         self.min_width = int(min_width)
         self.ignore_border = check_border(ignore_border, self.name)
-        if int(pad) < 0 or int(pad) % self.stride:
-            raise ValueError(f"{self.name}: pad must be a non-negative multiple of 32, got {pad}")
-        self.pad = int(pad)
         self.freeze()
 
     @staticmethod
@@ -222,29 +214,9 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
         return (rgb - 0.5) / 0.5
 
     def extract(self, rgb: Tensor) -> Tensor:
-        """Final-conv features ``(B, 1280, H_r/32, W_r/32)`` of the resized image.
-
-        With ``pad`` the image is reflection-padded first and the added cells cropped.
-        """
-        x = self.normalise(rgb)
-        p = self.pad
-        if p:
-            if min(x.shape[-2:]) <= p:
-                raise ValueError(f"{self.name}: pad {p} needs an image larger than it")
-            x = F.pad(x, (p, p, p, p), mode="reflect")
-        feats = self._final_conv(x)
-        c = p // self.stride
-        return (
-            feats[..., c : feats.shape[-2] - c, c : feats.shape[-1] - c].contiguous()
-            if c
-            else feats
-        )
-
-    def _final_conv(self, x: Tensor) -> Tensor:
-        """``(B, 1280, H/32, W/32)`` of a normalised ``(B, 3, H, W)`` input."""
-        return self.model.extract_features(
-            x.contiguous(memory_format=torch.channels_last)
-        ).contiguous()
+        """Final-conv features ``(B, 1280, H_r/32, W_r/32)`` of the resized image."""
+        x = self.normalise(rgb).contiguous(memory_format=torch.channels_last)
+        return self.model.extract_features(x).contiguous()
 
     def imagenet_logits(self, rgb: Tensor, resolution: int | None = None) -> Tensor:
         """ImageNet class logits through the same preprocessing and feature path.
@@ -264,5 +236,5 @@ class EfficientNetLiteFrontEnd(FrozenFrontEnd):
         res = int(resolution or self.native_resolution)
         with torch.no_grad():
             x = resize_image(rgb.to(self.device, torch.float32), (res, res))
-            feats = self._final_conv(self.normalise(x))  # as trained: no padding
+            feats = self.extract(x)
             return self.model._fc(F.adaptive_avg_pool2d(feats, 1).flatten(1))

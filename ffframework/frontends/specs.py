@@ -33,8 +33,6 @@ class EfficientNetLite0Config:
         fuse: Fold BatchNorm into the convolutions (same function up to rounding, faster).
         min_width: Narrower images are upsampled to this width first, so a 320x240 frame
             gives a 20x15 map like a 640x480 one (0 = off: a 10x8 map).
-        pad: Reflection padding in pixels (a multiple of 32) before the network, its cells
-            cropped after: the border cells see mirrored image, not zero padding (0 = off).
     """
 
     _target_: str = _EFFNET
@@ -46,7 +44,6 @@ class EfficientNetLite0Config:
     seed: int = 0
     fuse: bool = True
     min_width: int = 640
-    pad: int = 0
 
 
 @dataclass

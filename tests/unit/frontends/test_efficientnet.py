@@ -99,19 +99,3 @@ def test_batchnorm_folding_computes_the_same_function():
     torch.testing.assert_close(
         fused.imagenet_logits(img), plain.imagenet_logits(img), rtol=1e-3, atol=1e-3
     )
-
-
-def test_reflection_padding_keeps_the_map_and_changes_the_border_most():
-    plain = build_by_name("frontend", "efficientnet_lite0")
-    padded = build_by_name("frontend", "efficientnet_lite0", {"pad": 32})
-    img = torch.nn.functional.interpolate(photo("chelsea"), size=(240, 320), mode="bilinear")
-    a, b = plain(img), padded(img)
-    assert a.shape == b.shape == (1, 1280, 15, 20)
-    cos = torch.nn.functional.cosine_similarity(a, b, dim=1)[0]
-    border = torch.cat([cos[0], cos[-1], cos[:, 0], cos[:, -1]]).mean()
-    # the border cells, next to the network's zero padding without it, move most
-    assert float(border) < float(cos[3:-3, 3:-3].mean())
-    assert float(cos[3:-3, 3:-3].mean()) > 0.8  # the interior stays the same features
-    for bad in (-32, 16):
-        with pytest.raises(ValueError, match="pad"):
-            EfficientNetLiteFrontEnd("lite0", pad=bad)
