@@ -388,7 +388,7 @@ def _run(cfg: Any, system: OnlineSystem, dataset: Any, out: Path) -> dict[str, A
                         stop=stop,
                         progress=progress,
                     )
-                system.finish()  # the final pass (mapper.final_iterations) on a normal end
+                system.finish()  # the mapper's final pass (when configured) on a normal end
             finally:
                 for v in system.visualizers:
                     v.close()

@@ -247,7 +247,7 @@ def test_final_pass_fits_the_keyframes_it_draws():
     after = [_err(st, kf) for kf in kfs]
     assert out["steps"] == 40 and {"depth", "feature", "loss"} <= set(out)
     assert all(a < b for a, b in zip(after, before, strict=True)), (before, after)
-    empty_st, empty = _setup(final_iterations=5)
+    _, empty = _setup(final_iterations=5)
     assert empty.final_pass() == {"steps": 0.0, "skipped": 0.0}
 
 
