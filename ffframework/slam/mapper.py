@@ -508,18 +508,7 @@ class Mapper:
         if not kfs:
             raise RuntimeError("mapper: bootstrap needs the first keyframe")
         n = self.cfg.bootstrap_iterations if iterations is None else int(iterations)
-        acc: dict[str, float] = {}
-        done = 0
-        for _ in range(n):
-            s = self.step([kfs[0]])
-            if not s.get("skipped", 0.0):
-                done += 1
-                for k, v in s.items():
-                    if k != "skipped" and math.isfinite(v):
-                        acc[k] = acc.get(k, 0.0) + v
-        out = {k: v / max(done, 1) for k, v in acc.items()}
-        out["steps"] = float(done)
-        return out
+        return self._run_steps(n, lambda: [kfs[0]])
 
 
 def _split_rows(window: list[Keyframe], uv: Tensor, fid: Tensor):
