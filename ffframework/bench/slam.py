@@ -69,13 +69,8 @@ SEQUENCES: dict[str, tuple[str, ...]] = {
     "synthetic-orbit": ("dataset=synthetic",),
 }
 
-#: Sequences run when ``--sequences`` is not given (the real ones).
-DEFAULT_SEQUENCES: tuple[str, ...] = (
-    "sun3d-office-a",
-    "sun3d-office-b",
-    "icl-livingroom-micro",
-    "tum-fr1-xyz",
-)
+#: Sequences run when ``--sequences`` is not given: the real ones, not the generated orbit.
+DEFAULT_SEQUENCES: tuple[str, ...] = tuple(q for q in SEQUENCES if q != "synthetic-orbit")
 
 #: Settings of every case (the CPU configuration of ``conf/run.yaml`` is used as is;
 #: these only fix what the benchmark needs; one torch thread per thread of the loop).

@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -433,10 +434,16 @@ class OnlineSystem:
         self, current: Keyframe | None, iterations: int | None = None
     ) -> dict[str, float]:
         """Fill missing keyframe features, then one mapping round on a window with ``current``."""
+        return self._timed_mapping("map", lambda: self.mapper.run(current, iterations))
+
+    def _timed_mapping(
+        self, timing: str, steps: Callable[[], dict[str, float]]
+    ) -> dict[str, float]:
+        """Fill missing keyframe features, run ``steps`` timed under ``timing``; keep its loss."""
         self.fill_keyframe_features()
         t0 = time.perf_counter()
-        stats = self.mapper.run(current, iterations)
-        self.timings["map"].append(time.perf_counter() - t0)
+        stats = steps()
+        self.timings[timing].append(time.perf_counter() - t0)
         if "loss" in stats and math.isfinite(stats["loss"]):
             self.last_loss = stats["loss"]
         return stats
@@ -453,13 +460,7 @@ class OnlineSystem:
         """
         if self.state.num_keyframes == 0 or self.lost or self.mapper.final_steps() == 0:
             return {}
-        self.fill_keyframe_features()
-        t0 = time.perf_counter()
-        stats = self.mapper.final_pass()
-        self.timings["final"].append(time.perf_counter() - t0)
-        if "loss" in stats and math.isfinite(stats["loss"]):
-            self.last_loss = stats["loss"]
-        return stats
+        return self._timed_mapping("final", self.mapper.final_pass)
 
     def current_window_frame(self, frame: Frame, pose: Tensor) -> Keyframe:
         """A non-keyframe frame as the (fixed-pose) current frame of a mapping window.
