@@ -250,6 +250,9 @@ class RunConfig:
             paper runs the front-end at about 2 Hz, mapping every frame needs it less).
         near: Near rendering bound, metres.
         far: Far rendering bound, metres.
+        relocalise_min_explained: While lost, a pose the tracker accepts must also fit
+            the map: at least this share of the frame's pixels (400 drawn) rendered
+            within the keyframe rule's normalised depth error (0.1) at it; 0 = no check.
         mapper: Mapping settings.
         realtime: ``mode=realtime`` settings.
         segmentation: Scoring the run's segmentation after it, with clicks.
@@ -283,6 +286,7 @@ class RunConfig:
     features_every: int = SYSTEM_DEFAULTS.features_every
     near: float = SYSTEM_DEFAULTS.near
     far: float = SYSTEM_DEFAULTS.far
+    relocalise_min_explained: float = SYSTEM_DEFAULTS.relocalise_min_explained
     mapper: MapperConfig = field(default_factory=MapperConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)

@@ -12,6 +12,7 @@ tracker's own acceptance tests decide which poses are accepted.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -92,7 +93,13 @@ def relocalisation_priors(state: SlamState, n_keyframes: int) -> list[Prior]:
     return [*recent, *((kf.frame_index, kf.timestamp, kf.pose().cpu()) for kf in picked)]
 
 
-def relocalise(tracker: Any, state: SlamState, frame: Frame, priors: list[Prior]) -> TrackResult:
+def relocalise(
+    tracker: Any,
+    state: SlamState,
+    frame: Frame,
+    priors: list[Prior],
+    verify: Callable[[TrackResult], str | None] | None = None,
+) -> TrackResult:
     """Track ``frame`` from each prior; the accepted pose with the lowest loss.
 
     Args:
@@ -100,15 +107,21 @@ def relocalise(tracker: Any, state: SlamState, frame: Frame, priors: list[Prior]
         state: The SLAM state.
         frame: The (prepared) frame.
         priors: Poses to start from (:func:`relocalisation_priors`).
+        verify: A second test of each pose the tracker accepts: why it is rejected, or
+            None to keep it (the system checks the pose against the map).
 
     Returns:
         The best accepted result, or a diverged result (the last good pose) naming the
-        priors when the tracker accepted none.
+        priors when the tracker accepted none or ``verify`` rejected every one it did.
     """
     best: TrackResult | None = None
     last = ""
     for prior in priors:
         tr = tracker.track(frame, PriorView(state, prior))
+        if not tr.diverged and verify is not None:
+            reason = verify(tr)
+            if reason is not None:
+                tr.diverged, tr.message = True, f"from the pose of frame {prior[0]}: {reason}"
         if tr.diverged:
             last = tr.message
         elif best is None or tr.loss < best.loss:

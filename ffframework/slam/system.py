@@ -33,7 +33,9 @@ Failure handling in the per-frame step, the same for every tracker option:
 * after ``tracker.lost_after`` consecutive rejections the system is *lost*
   (:attr:`OnlineSystem.lost`): it stops mapping and, each frame, tracks from the last
   good pose and from the poses of the ``tracker.relocalise_keyframes`` keyframes nearest
-  it (the tracker's own acceptance tests decide), and resumes at the first pose found.
+  it (the tracker's own acceptance tests decide, then the map: at least
+  ``relocalise_min_explained`` of the frame's pixels must fit it at that pose), and
+  resumes at the first pose found.
 """
 
 from __future__ import annotations
@@ -56,11 +58,15 @@ from ffframework.slam import hooks as frame_hooks
 from ffframework.slam import report
 from ffframework.slam.clicks import ClassLimitError, ClickQueue, PendingClick
 from ffframework.slam.hooks import FrameHook
+from ffframework.slam.keyframes import good_fraction
 from ffframework.slam.mapper import Mapper, MapperConfig
 from ffframework.slam.relocalise import relocalisation_priors, relocalise
 from ffframework.slam.state import ClickRecord, Keyframe, SlamState, sanitise_frame
 from ffframework.slam.system_config import SYSTEM_DEFAULTS as D
 from ffframework.trackers.specs import FrozenMapTrackerConfig as TRACKER_DEFAULTS
+
+#: Pixels drawn to test a relocalised pose against the map.
+RELOCALISE_PIXELS = 400
 
 __all__ = ["OnlineSystem", "FrameHook", "config_value", "ClassLimitError", "build_system"]
 
@@ -138,6 +144,15 @@ class OnlineSystem:
                 "tracker.lost_after must be >= 1 and tracker.relocalise_keyframes >= 0 "
                 "(-1: every keyframe), got "
                 f"{self.lost_after} and {self.relocalise_keyframes}"
+            )
+        #: Share of a relocalised frame's pixels the map must explain at its pose.
+        self.relocalise_min_explained = float(
+            config_value(cfg, "relocalise_min_explained", D.relocalise_min_explained)
+        )
+        if not 0 <= self.relocalise_min_explained <= 1:
+            raise ValueError(
+                "relocalise_min_explained must lie in [0, 1] (0 = no check), got "
+                f"{self.relocalise_min_explained}"
             )
         #: True while tracking is lost: no mapping, relocalisation against the keyframes.
         self.lost = False
@@ -413,14 +428,51 @@ class OnlineSystem:
     def relocalise(self, frame: Frame) -> TrackResult:
         """Track ``frame`` from each of :meth:`relocalisation_priors`; the best accepted pose.
 
-        The tracker's own acceptance tests decide (its divergence checks); among the
-        accepted poses the one with the lowest loss wins
-        (:func:`ffframework.slam.relocalise.relocalise`).
+        The tracker's own acceptance tests decide (its divergence checks), then the map
+        (:meth:`unexplained_by_map`); among the poses both accept the one with the
+        lowest loss wins (:func:`ffframework.slam.relocalise.relocalise`).
 
         Returns:
             The accepted result, or a diverged result (the last good pose) naming the priors.
         """
-        return relocalise(self.tracker, self.state, frame, self.relocalisation_priors())
+        return relocalise(
+            self.tracker,
+            self.state,
+            frame,
+            self.relocalisation_priors(),
+            verify=lambda tr: self.unexplained_by_map(frame, tr),
+        )
+
+    def unexplained_by_map(self, frame: Frame, tr: TrackResult) -> str | None:
+        """Why the map rejects ``tr.pose`` for ``frame``, or None when it fits.
+
+        A relocalised pose is accepted only where the map agrees: a frame-to-keyframe
+        odometry started far off can converge on a wrong pose that still passes its own
+        inlier test, and tracking, keyframes and mapping would all continue from there.
+        The test is iMAP's keyframe statistic (Sec. 3.4): the share of the frame's pixels
+        whose rendered depth is within the normalised error of the keyframe rule
+        (``keyframe.depth_threshold``, else 0.1); the tracker's own value when it has one.
+        """
+        need = self.relocalise_min_explained
+        if need <= 0:
+            return None
+        explained = tr.good_fraction
+        if explained is None:
+            threshold = float(getattr(self.keyframe_policy, "depth_threshold", 0.1))
+            explained = good_fraction(
+                self.state,
+                frame,
+                tr.pose,
+                RELOCALISE_PIXELS,
+                threshold,
+                self.state.generator("relocalise"),
+            )
+        if explained >= need:
+            return None
+        return (
+            f"the map explains {100 * explained:.0f} % of its pixels at that pose "
+            f"(relocalise_min_explained={need})"
+        )
 
     def _evict(self) -> None:
         to_evict = getattr(self.keyframe_policy, "to_evict", None)

@@ -26,6 +26,7 @@ class SystemDefaults:
     features_every: int = 1
     near: float = 0.1
     far: float = 6.0
+    relocalise_min_explained: float = 0.3
 
 
 #: The one instance everyone reads.
