@@ -72,6 +72,8 @@ def test_without_the_check_the_tracker_alone_decides():
 
 
 def test_the_map_check_measures_the_pose():
+    # measured (3 pixel draws): 94-95 % explained at the true pose, 87-89 % 5 cm off,
+    # 8-9 % at WRONG
     s = _lost_system(0.5, {})
     frame = s.prepare(room_frame(4, _truth(4)))
     assert s.unexplained_by_map(frame, TrackResult(_truth(4), 0.01, 1)) is None
