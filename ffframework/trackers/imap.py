@@ -79,7 +79,7 @@ class ImapTracker(FrozenMapTracker):
         lr_decay: float = 0.1,
         min_good_fraction: float = 0.0,
         lost_after: int = 3,
-        relocalise_keyframes: int = 3,
+        relocalise_keyframes: int = -1,
     ) -> None:
         if iterations < 0:
             raise ValueError(f"imap tracker: iterations must be >= 0, got {iterations}")

@@ -305,7 +305,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         n_fine: int | None = None,
         chunk: int = 8192,
         lost_after: int = 3,
-        relocalise_keyframes: int = 3,
+        relocalise_keyframes: int = -1,
         restart: bool = False,
         coarse_depth_diff: float = 0.0,
         multi_start: bool = False,

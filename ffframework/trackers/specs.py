@@ -25,11 +25,13 @@ class TrackerConfig:
         lost_after: Consecutive tracking failures after which the system is lost (>= 1).
         relocalise_keyframes: Keyframes (nearest the last good pose) tried per frame
             while lost, besides the last good pose itself; each is tracked against its
-            own images by a frame-to-keyframe tracker. -1: every keyframe.
+            own images by a frame-to-keyframe tracker, nearest first. -1 (the default):
+            every keyframe; the nearest ones alone never find a camera that returns from
+            a stretch of frames it tracked into the wrong place (docs/benchmarks.md).
     """
 
     lost_after: int = 3
-    relocalise_keyframes: int = 3
+    relocalise_keyframes: int = -1
 
 
 @dataclass
