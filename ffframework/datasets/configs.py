@@ -130,6 +130,23 @@ class ThreeDMatchConfig(DatasetConfig):
 
 
 @dataclass
+class OfficeAConfig(ThreeDMatchConfig):
+    """SUN3D office-a with the ``office_a`` dense labels (docs/results.md).
+
+    Attributes:
+        labels: Labels folder; null takes them from the cache (``$FFUSION_CACHE/labels``),
+            generated there from the committed class file at first use (about 20 s).
+        label_every: Every n-th frame (by frame id) is labelled.
+        band: Ignore band at class boundaries (pixels at 640x480).
+    """
+
+    _target_: str = "ffframework.datasets.office_a.dataset.OfficeADataset"
+    label_pattern: str = "frame-{id:06d}.label.png"
+    label_every: int = 5
+    band: int = 3
+
+
+@dataclass
 class ReplicaConfig(DatasetConfig):
     """iMAP / NICE-SLAM Replica (``results/frame*.jpg``, ``results/depth*.png``, ``traj.txt``)."""
 

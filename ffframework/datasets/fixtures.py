@@ -210,6 +210,17 @@ def smoke_threedmatch(tmp: Path) -> dict:
     return {"path": str(write_threedmatch(Path(tmp) / "threedmatch", frames=2))}
 
 
+def smoke_office_a(tmp: Path) -> dict:
+    """Registry smoke test: a 2-frame 3DMatch folder with a given labels folder (no generation)."""
+    root = write_threedmatch(Path(tmp) / "office_a", frames=2)
+    labels = Path(tmp) / "office_a_labels"
+    labels.mkdir(parents=True, exist_ok=True)
+    h, w = dio.read_depth_raw(next(root.glob("frame-*.depth.png"))).shape
+    dio.write_image(labels / "frame-000000.label.png", np.ones((h, w), np.uint8))
+    dio.write_image(labels / "frame-000000.instance.png", np.ones((h, w), np.uint16))
+    return {"path": str(root), "labels": str(labels)}
+
+
 def smoke_replica(tmp: Path) -> dict:
     """Registry smoke test: a 2-frame Replica folder."""
     return {"path": str(write_replica(Path(tmp) / "replica", frames=2))}

@@ -1,6 +1,7 @@
 """Plugin specs of the built-in datasets options (no torch import)."""
 
 from ffframework.datasets.configs import (
+    OfficeAConfig,
     Open3DReconConfig,
     RealSenseConfig,
     ReplicaConfig,
@@ -39,6 +40,14 @@ SPECS: list[PluginSpec] = [
         ThreeDMatchConfig,
         "3DMatch / 7-Scenes / SUN3D layout (frame-XXXXXX.color/depth/pose, camera-intrinsics.txt)",
         smoke_factory=f"{_FIX}:smoke_threedmatch",
+    ),
+    PluginSpec(
+        "dataset",
+        "office_a",
+        OfficeAConfig,
+        "SUN3D office-a (3DMatch layout) with dense cubicle labels ray-cast from a labelled "
+        "TSDF mesh (generated into the cache at first use)",
+        smoke_factory=f"{_FIX}:smoke_office_a",
     ),
     PluginSpec(
         "dataset",

@@ -1,1 +1,1 @@
-"""``tum_desk``: a dense-labelled real benchmark on TUM RGB-D fr1/xyz (see :mod:`.generate`)."""
+"""``tum_desk``: a dense-labelled real benchmark on TUM RGB-D fr1/xyz (see :mod:`.dataset`)."""

@@ -1,9 +1,9 @@
-"""Dataset ``tum_desk``: TUM RGB-D freiburg1/xyz with the dense labels made by :mod:`.generate`.
+"""Dataset ``tum_desk``: TUM RGB-D freiburg1/xyz with dense labels made from a labelled mesh.
 
 Frames as ``dataset=tum`` reads them; every ``label_every``-th frame (by TUM frame
 id) carries ``labels`` (class ids, 255 = ignore) and ``extras["instance"]`` (instance
 ids, 0 = none). With ``labels: null`` the labels come from the cache, generated
-there at first use.
+there at first use (:mod:`ffframework.datasets.mesh_labels.generate`).
 """
 
 from __future__ import annotations
@@ -11,13 +11,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ffframework.datasets.base import FrameRecord
+from ffframework.datasets.mesh_labels.dataset import MeshLabelledMixin
+from ffframework.datasets.mesh_labels.generate import LabelledSequence, LabelSettings
 from ffframework.datasets.tum import TUMDataset
 
-INSTANCE_PATTERN = "frame-{id:06d}.instance.png"
+#: The committed class file of the fr1/xyz desk.
+CLASS_FILE = Path(__file__).with_name("classes.yaml")
+#: The labels of fr1/xyz: its TSDF fused from every 2nd frame, every 20th frame labelled.
+TUM_DESK = LabelledSequence("tum_desk", CLASS_FILE, lambda path: TUMDataset(path=path))
 
 
-class TUMDeskDataset(TUMDataset):
+class TUMDeskDataset(MeshLabelledMixin, TUMDataset):
     """TUM reader whose frames carry the ``tum_desk`` labels and instance ids.
 
     Args:
@@ -29,6 +33,8 @@ class TUMDeskDataset(TUMDataset):
     """
 
     name = "tum_desk"
+    labelled = TUM_DESK
+    label_defaults = LabelSettings(fuse_stride=2, label_every=20)
 
     def __init__(
         self,
@@ -40,24 +46,5 @@ class TUMDeskDataset(TUMDataset):
         **common: Any,
     ) -> None:
         if labels is None:
-            from ffframework.datasets.base import resolve_dir
-            from ffframework.datasets.tum_desk.generate import LabelSettings, ensure_labels
-
-            if int(label_every) < 1 or int(band) < 0:
-                raise ValueError(
-                    f"tum_desk: label_every must be >= 1 and band >= 0, got {label_every}, {band}"
-                )
-            root = resolve_dir(path, self.name)
-            labels = str(
-                ensure_labels(root, LabelSettings(label_every=int(label_every), band=int(band)))
-            )
+            labels = self.cached_labels(path, label_every, band)
         super().__init__(path=path, labels=labels, label_pattern=label_pattern, **common)
-
-    def load_extras(self, rec: FrameRecord, native_size: tuple[int, int]) -> dict[str, Any]:
-        """``instance``: the frame's instance ids when it has a label image."""
-        if self.labels_dir is None:
-            return {}
-        path = Path(self.labels_dir) / INSTANCE_PATTERN.format(id=rec.id)
-        if not path.is_file():
-            return {}
-        return {"instance": self.read_index_image(path, native_size, "instance")}

@@ -1,12 +1,16 @@
-"""Generating the ``tum_desk`` labels into the cache, at first use.
+"""Generating the dense labels of a real sequence into the cache, at first use.
 
-Steps (each in its own module): fuse a TSDF mesh of the whole sequence with the
-motion-capture poses (:mod:`.mesh`), label its vertices from the committed class
-file (:mod:`.vertex_labels`), ray-cast the labelled mesh into every
-``label_every``-th frame and drop the ignore band, the pixels the mesh does not
-explain (the moving person) and the unlabelled ones (:mod:`.raycast`).
+Steps (each in its own module): fuse a TSDF mesh of the whole sequence with its
+reference poses (:mod:`.mesh`), label its vertices from a committed class file
+(:mod:`.vertex_labels`), ray-cast the labelled mesh into every ``label_every``-th
+frame and drop the ignore band, the pixels the mesh does not explain (a moving
+person) and the unlabelled ones (:mod:`.raycast`).
 
-The cache folder (``$FFUSION_CACHE/labels/tum_desk-<hash>`` or
+A labelled sequence is a :class:`LabelledSequence`: its name, its class file and
+the reader of its frames at the native resolution with the reference poses
+(``tum_desk``: TUM fr1/xyz; ``office_a``: SUN3D office-a).
+
+The cache folder (``$FFUSION_CACHE/labels/<name>-<hash>`` or
 ``~/.cache/ffframework/labels/...``) is named by a hash of the class file, the
 generation settings and the sequence, so an edit of the class file makes new labels.
 It holds ``frame-XXXXXX.label.png`` (class ids, 255 = ignore),
@@ -23,6 +27,7 @@ import logging
 import os
 import shutil
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,10 +36,8 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-#: Bumped when the generation changes what it writes.
-GENERATOR_VERSION = 1
-#: The committed class file of the fr1/xyz desk.
-CLASS_FILE = Path(__file__).with_name("classes.yaml")
+#: Bumped when the generation changes what it writes (2: the mesh in canonical order).
+GENERATOR_VERSION = 2
 #: Ignore value of the label images.
 IGNORE = 255
 
@@ -48,7 +51,7 @@ class LabelSettings:
         trunc: TSDF truncation (m).
         depth_max: Depth fused (m).
         fuse_stride: Every n-th frame is fused.
-        label_every: Every n-th frame (by TUM frame id) gets a label image.
+        label_every: Every n-th frame (by the sequence's frame id) gets a label image.
         band: Ignore band at class boundaries (pixels at the native 640x480).
         depth_tol: Relative sensor-mesh depth disagreement beyond which a pixel is ignored.
         seed: RANSAC seed.
@@ -64,6 +67,22 @@ class LabelSettings:
     seed: int = 0
 
 
+@dataclass(frozen=True)
+class LabelledSequence:
+    """A sequence whose labels are made from a class file.
+
+    Attributes:
+        name: The labels' name (cache folder prefix, messages).
+        class_file: The committed class file.
+        reader: Builds the reader of the sequence folder: native resolution, every
+            frame, the reference poses as ``pose_gt``.
+    """
+
+    name: str
+    class_file: Path
+    reader: Callable[[str], Any]
+
+
 def cache_root() -> Path:
     """``$FFUSION_CACHE/labels`` when set, else ``~/.cache/ffframework/labels``."""
     env = os.environ.get("FFUSION_CACHE")
@@ -71,15 +90,15 @@ def cache_root() -> Path:
     return base / "labels"
 
 
-def load_class_file(path: Path = CLASS_FILE):
+def load_class_file(path: str | Path):
     """The parsed class file (:class:`~.vertex_labels.ClassFile`) and its raw text."""
     import yaml
 
-    from ffframework.datasets.tum_desk.vertex_labels import parse_class_file
+    from ffframework.datasets.mesh_labels.vertex_labels import parse_class_file
 
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"tum_desk: class file {path} not found")
+        raise FileNotFoundError(f"labels: class file {path} not found")
     text = path.read_text()
     return parse_class_file(yaml.safe_load(text)), text
 
@@ -99,9 +118,9 @@ def labels_hash(sequence: Path, settings: LabelSettings, class_text: str) -> str
 
 
 def ensure_labels(
+    spec: LabelledSequence,
     sequence: str | Path,
     settings: LabelSettings | None = None,
-    class_file: str | Path = CLASS_FILE,
     root: Path | None = None,
 ) -> Path:
     """The labels folder of ``sequence``, generated into the cache first if absent.
@@ -110,22 +129,22 @@ def ensure_labels(
     never sees half-written labels and concurrent callers agree.
 
     Args:
-        sequence: The TUM sequence folder (``tum-fr1-xyz``).
+        spec: What is labelled and how it is read.
+        sequence: The sequence folder (``tum-fr1-xyz``, ``sun3d-office-a``).
         settings: Generation settings (defaults: :class:`LabelSettings`).
-        class_file: The class file.
         root: Cache root (default :func:`cache_root`).
     """
     settings = settings or LabelSettings()
-    cf, text = load_class_file(Path(class_file))
+    cf, text = load_class_file(spec.class_file)
     sequence = Path(sequence)
-    final = (root or cache_root()) / f"tum_desk-{labels_hash(sequence, settings, text)}"
+    final = (root or cache_root()) / f"{spec.name}-{labels_hash(sequence, settings, text)}"
     if (final / "labels.json").is_file():
         return final
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = final.parent / f".tmp-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    log.info("generating tum_desk labels of %s into %s (about a minute)", sequence, final)
+    log.info("generating %s labels of %s into %s (about a minute)", spec.name, sequence, final)
     try:
-        generate_labels(sequence, tmp, settings, cf)
+        generate_labels(spec, sequence, tmp, settings, cf)
         try:
             os.rename(tmp, final)
         except OSError:
@@ -139,7 +158,7 @@ def ensure_labels(
 
 def reference_mesh(dataset: Any, settings: LabelSettings):
     """The TSDF mesh of every ``fuse_stride``-th frame of ``dataset`` at its reference pose."""
-    from ffframework.datasets.tum_desk.mesh import fuse_tsdf
+    from ffframework.datasets.mesh_labels.mesh import fuse_tsdf
 
     depths, colours, poses = [], [], []
     for i in range(0, len(dataset), int(settings.fuse_stride)):
@@ -159,6 +178,7 @@ def reference_mesh(dataset: Any, settings: LabelSettings):
 
 
 def generate_labels(
+    spec: LabelledSequence,
     sequence: str | Path,
     out: str | Path,
     settings: LabelSettings | None = None,
@@ -168,29 +188,29 @@ def generate_labels(
     """Write the label, instance and class files of ``sequence`` into ``out``.
 
     Args:
-        sequence: TUM sequence folder.
+        spec: What is labelled and how it is read.
+        sequence: The sequence folder.
         out: Output folder (created).
         settings: Generation settings.
-        class_file: A parsed class file (default: the committed one).
+        class_file: A parsed class file (default: ``spec``'s).
         frames: Frame ids to label (default: every ``label_every``-th).
 
     Returns:
         ``out``.
     """
-    from ffframework.datasets.tum import TUMDataset
-    from ffframework.datasets.tum_desk.raycast import (
+    from ffframework.datasets.mesh_labels.raycast import (
         MeshCaster,
         frame_labels,
         pixel_values,
         triangle_values,
     )
-    from ffframework.datasets.tum_desk.vertex_labels import label_vertices
+    from ffframework.datasets.mesh_labels.vertex_labels import label_vertices
 
     settings = settings or LabelSettings()
-    cf = class_file if class_file is not None else load_class_file()[0]
+    cf = class_file if class_file is not None else load_class_file(spec.class_file)[0]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    ds = TUMDataset(path=str(sequence))
+    ds = spec.reader(str(sequence))
     mesh = reference_mesh(ds, settings)
     vertices = np.asarray(mesh.vertices)
     triangles = np.asarray(mesh.triangles)
@@ -209,7 +229,7 @@ def generate_labels(
     per_frame = {}
     for fid in wanted:
         if fid not in position:
-            raise ValueError(f"tum_desk: frame id {fid} is not in {sequence}")
+            raise ValueError(f"{spec.name}: frame id {fid} is not in {sequence}")
         f = ds.load_frame(position[fid])
         tri, depth = caster.cast(ds.intrinsics, f.pose_gt.numpy())
         labels = frame_labels(

@@ -1,6 +1,6 @@
 """Labelling the vertices of a reference mesh from a small hand-made class file.
 
-The class file (``classes.yaml`` beside this module for ``tum_desk``) names
+The class file (``classes.yaml`` of each labelled dataset: ``tum_desk``, ``office_a``) names
 
 * ``classes``: label id -> class name (0 is never a class: unlabelled);
 * ``planes``: the large planar surfaces (desk top, floor, walls), each as a hand
@@ -11,10 +11,14 @@ The class file (``classes.yaml`` beside this module for ``tum_desk``) names
   are cut out of the components;
 * ``objects``: connected components of the remaining surface, each named by one
   ``seed`` point (world coordinates) on it, chosen by hand from rendered views
-  (component numbers change when the mesh does; a point on the object does not);
+  (component numbers change when the mesh does; a point on the object does not); an
+  object in several pieces (a sofa's arm and seat) lists a point on each as ``seed``;
 * ``boxes``: hand-placed boxes whose non-plane vertices take a class, for objects
   that merge with others into one component (a keyboard touching a monitor foot);
-  they override the components.
+  they override the components;
+* ``fill_below`` (optional, default 0 = off): unlabelled patches of fewer vertices than
+  this whose labelled neighbours are all one instance take that instance (the speckle
+  that sensor noise leaves in a plane's or a box's surface).
 
 Every vertex that none of these names is unlabelled, and is ignored when scored.
 Each plane, object and box is one instance (its position in the file, from 1).
@@ -49,11 +53,11 @@ class Plane:
 
 @dataclass(frozen=True)
 class Seeded:
-    """A connected component named by a point on it."""
+    """An object: the connected components through its seed points (one or more)."""
 
     name: str
     cls: str
-    seed: tuple[float, float, float]
+    seeds: tuple[tuple[float, float, float], ...]
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,7 @@ class ClassFile:
     boxes: list[Box] = field(default_factory=list)
     seed_tol: float = 0.03
     min_component: int = 50
+    fill_below: int = 0
 
     def class_id(self, name: str) -> int:
         """The label id of class ``name``."""
@@ -117,7 +122,10 @@ def parse_class_file(raw: Mapping[str, Any]) -> ClassFile:
         classes,
         seed_tol=float(raw.get("seed_tol", 0.03)),
         min_component=int(raw.get("min_component", 50)),
+        fill_below=int(raw.get("fill_below", 0)),
     )
+    if cf.fill_below < 0:
+        raise ValueError(f"class file: fill_below must be >= 0, got {cf.fill_below}")
     for k, p in enumerate(raw.get("planes") or []):
         where = f"planes[{k}]"
         try:
@@ -146,9 +154,15 @@ def parse_class_file(raw: Mapping[str, Any]) -> ClassFile:
         cf.planes.append(plane)
     for k, o in enumerate(raw.get("objects") or []):
         try:
-            cf.objects.append(
-                Seeded(str(o["name"]), str(o["class"]), _vec(o["seed"], f"objects[{k}].seed"))
+            points = o["seed"]
+            # one point, or a list of points (an object in several pieces)
+            nested = isinstance(points, list | tuple) and bool(points)
+            nested = nested and isinstance(points[0], list | tuple)
+            seeds = tuple(
+                _vec(p, f"objects[{k}].seed[{j}]")
+                for j, p in enumerate(points if nested else [points])
             )
+            cf.objects.append(Seeded(str(o["name"]), str(o["class"]), seeds))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"class file: objects[{k}] needs name, class, seed: {exc}") from exc
     for k, b in enumerate(raw.get("boxes") or []):
@@ -316,31 +330,84 @@ def label_vertices(
     for obj in cf.objects:
         if not len(free):
             raise ValueError(f"class file: object {obj.name!r}: the mesh has no non-plane surface")
-        dist = np.linalg.norm(vertices[free] - np.asarray(obj.seed), axis=1)
-        j = int(np.argmin(dist))
-        if dist[j] > cf.seed_tol:
-            raise ValueError(
-                f"class file: object {obj.name!r}: seed {list(obj.seed)} is {dist[j]:.3f} m from "
-                f"the nearest non-plane vertex (seed_tol {cf.seed_tol}); move it onto the object"
-            )
-        c = int(comp[free[j]])
-        if c in claimed:
-            raise ValueError(
-                f"class file: objects {claimed[c]!r} and {obj.name!r} are one connected "
-                "component; separate them with a box"
-            )
-        claimed[c] = obj.name
-        members = (comp == c) & ~planar
+        members = np.zeros(n, dtype=bool)
+        for seed in obj.seeds:
+            dist = np.linalg.norm(vertices[free] - np.asarray(seed), axis=1)
+            j = int(np.argmin(dist))
+            if dist[j] > cf.seed_tol:
+                raise ValueError(
+                    f"class file: object {obj.name!r}: seed {list(seed)} is {dist[j]:.3f} m from "
+                    f"the nearest non-plane vertex (seed_tol {cf.seed_tol}); move it onto the "
+                    "object"
+                )
+            c = int(comp[free[j]])
+            if claimed.get(c, obj.name) != obj.name:
+                raise ValueError(
+                    f"class file: objects {claimed[c]!r} and {obj.name!r} are one connected "
+                    "component; separate them with a box"
+                )
+            claimed[c] = obj.name
+            members |= (comp == c) & ~planar
         cls[members], inst[members] = cf.class_id(obj.cls), next_inst
         next_inst += 1
     for box in cf.boxes:
         inside = _in_box(vertices, box.lo, box.hi) & ~planar
         cls[inside], inst[inside] = cf.class_id(box.cls), next_inst
         next_inst += 1
+    if cf.fill_below > 0:
+        facts["filled"] = fill_patches(cls, inst, triangles, cf.fill_below)
     facts["vertices_per_instance"] = {
         int(i): int(c) for i, c in zip(*np.unique(inst[inst > 0], return_counts=True), strict=True)
     }
     return cls, inst, facts
+
+
+def fill_patches(cls: np.ndarray, inst: np.ndarray, triangles: np.ndarray, below: int) -> int:
+    """Give small unlabelled patches the instance around them, in place.
+
+    A patch is a connected set of unlabelled vertices (mesh edges between unlabelled
+    vertices); one of fewer than ``below`` vertices whose labelled edge neighbours all
+    carry one instance takes that instance and its class. A patch that touches two
+    instances (a gap between objects) or none stays unlabelled.
+
+    Args:
+        cls: ``(N,)`` class ids (:data:`UNLABELLED` where none), updated.
+        inst: ``(N,)`` instance ids, updated alongside.
+        triangles: ``(M, 3)`` vertex indices.
+        below: Largest patch filled, exclusive.
+
+    Returns:
+        The number of vertices filled.
+    """
+    from scipy import sparse
+    from scipy.sparse.csgraph import connected_components
+
+    tri = np.asarray(triangles, dtype=np.int64)
+    edges = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    edges = np.concatenate([edges, edges[:, ::-1]])
+    n = len(cls)
+    free = cls == UNLABELLED
+    inner = edges[free[edges[:, 0]] & free[edges[:, 1]]]
+    graph = sparse.coo_matrix((np.ones(len(inner)), (inner[:, 0], inner[:, 1])), shape=(n, n))
+    _, patch = connected_components(graph, directed=False)
+    size = np.bincount(patch[free], minlength=patch.max() + 1)
+    # the labelled neighbours of every patch: the smallest and largest instance id
+    border = edges[free[edges[:, 0]] & ~free[edges[:, 1]]]
+    p, other = patch[border[:, 0]], inst[border[:, 1]]
+    lo = np.full(len(size), np.iinfo(np.int64).max)
+    hi = np.full(len(size), -1)
+    np.minimum.at(lo, p, other)
+    np.maximum.at(hi, p, other)
+    fill = (size < below) & (size > 0) & (hi >= 0) & (lo == hi)
+    take = free & fill[patch]
+    if not take.any():
+        return 0
+    # the class of the single instance each filled patch touches
+    cls_of_inst = np.full(int(inst.max()) + 1, UNLABELLED)
+    cls_of_inst[inst[inst > 0]] = cls[inst > 0]
+    inst[take] = hi[patch[take]]
+    cls[take] = cls_of_inst[inst[take]]
+    return int(take.sum())
 
 
 def components(vertices: np.ndarray, triangles: np.ndarray, exclude: np.ndarray) -> np.ndarray:

@@ -1,11 +1,11 @@
-"""tum_desk label generation: each step on tiny synthetic meshes and views; the real labels."""
+"""Mesh-made dense labels: each step on tiny synthetic meshes and views; tum_desk and office_a."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ffframework.datasets.tum_desk.raycast import (
+from ffframework.datasets.mesh_labels.raycast import (
     NO_HIT,
     MeshCaster,
     boundary_band,
@@ -13,8 +13,9 @@ from ffframework.datasets.tum_desk.raycast import (
     pixel_values,
     triangle_values,
 )
-from ffframework.datasets.tum_desk.vertex_labels import (
+from ffframework.datasets.mesh_labels.vertex_labels import (
     UNLABELLED,
+    fill_patches,
     label_vertices,
     parse_class_file,
     ransac_plane,
@@ -127,6 +128,62 @@ def test_class_file_problems_are_named():
         label_vertices(v, n, t, twice)
 
 
+def test_an_object_in_pieces_is_one_instance():
+    mesh = _scene_mesh()
+    v, t, n = np.asarray(mesh.vertices), np.asarray(mesh.triangles), np.asarray(mesh.vertex_normals)
+    both = parse_class_file(
+        {
+            **CLASS_FILE,
+            "objects": [
+                {"name": "both", "class": "box", "seed": [[-0.4, -0.1, 0.1], [0.4, -0.1, 0.1]]}
+            ],
+            "boxes": [],
+        }
+    )
+    assert len(both.objects[0].seeds) == 2
+    cls, inst, _ = label_vertices(v, n, t, both)
+    tops = v[:, 2] > 0.19
+    assert (cls[tops] == 2).all() and len(set(inst[tops].tolist())) == 1
+    # a piece's seed on another object's component is an error naming both
+    clash = parse_class_file(
+        {
+            **CLASS_FILE,
+            "objects": [
+                CLASS_FILE["objects"][1],
+                {"name": "greedy", "class": "box", "seed": [[-0.4, -0.1, 0.1], [0.4, -0.1, 0.1]]},
+            ],
+        }
+    )
+    with pytest.raises(ValueError, match="'pair' and 'greedy'"):
+        label_vertices(v, n, t, clash)
+
+
+def test_small_patches_take_the_one_instance_around_them():
+    import open3d as o3d
+
+    grid = o3d.geometry.TriangleMesh.create_box(1.0, 1.0, 0.001).subdivide_midpoint(5)
+    grid.merge_close_vertices(1e-6)
+    v, t = np.asarray(grid.vertices), np.asarray(grid.triangles)
+    top = v[:, 2] > 0.0005
+    cls = np.where(top, 1, 2).astype(np.int64)  # top face instance 1, the rest instance 2
+    inst = cls.copy()
+    hole = top & (np.linalg.norm(v[:, :2] - 0.5, axis=1) < 0.08)  # inside the top face
+    rim = top & (np.abs(v[:, 0] - 0.0) < 1e-6)  # on the edge the two instances share
+    cls[hole | rim], inst[hole | rim] = UNLABELLED, UNLABELLED
+    before = cls.copy()
+    filled = fill_patches(cls, inst, t, below=int(hole.sum()) + 1)
+    assert (cls[hole] == 1).all() and (inst[hole] == 1).all()
+    assert filled == int(hole.sum())
+    # the rim touches both instances: it stays unlabelled
+    assert (cls[rim] == UNLABELLED).all()
+    # a patch as large as the limit is not filled
+    cls2, inst2 = before.copy(), before.copy()
+    inst2[cls2 == UNLABELLED] = UNLABELLED
+    assert fill_patches(cls2, inst2, t, below=int(hole.sum())) == 0
+    with pytest.raises(ValueError, match="fill_below"):
+        parse_class_file({**CLASS_FILE, "fill_below": -1})
+
+
 def test_ray_cast_depth_and_classes_of_a_view():
     mesh = _scene_mesh()
     v, t = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
@@ -175,18 +232,21 @@ def test_band_and_depth_check_ignore_the_right_pixels():
 @pytest.mark.shared_data
 def test_real_labels_of_a_few_frames_are_sane(shared_data, tmp_path):
     from ffframework.datasets import io as dio
-    from ffframework.datasets.tum_desk.generate import (
+    from ffframework.datasets.mesh_labels.generate import (
         IGNORE,
         LabelSettings,
         generate_labels,
         load_class_file,
     )
+    from ffframework.datasets.tum_desk.dataset import TUM_DESK
 
     seq = shared_data / "tum-fr1-xyz"
     if not seq.is_dir():
         pytest.skip(f"{seq} is absent")
-    out = generate_labels(seq, tmp_path / "labels", LabelSettings(fuse_stride=8), frames=[0, 400])
-    cf, _ = load_class_file()
+    out = generate_labels(
+        TUM_DESK, seq, tmp_path / "labels", LabelSettings(fuse_stride=8), frames=[0, 400]
+    )
+    cf, _ = load_class_file(TUM_DESK.class_file)
     ids = {v: k for k, v in cf.classes.items()}
     for fid in (0, 400):
         lab = dio.read_label(Path(out) / f"frame-{fid:06d}.label.png")
@@ -201,3 +261,48 @@ def test_real_labels_of_a_few_frames_are_sane(shared_data, tmp_path):
         assert (inst[lab != IGNORE] > 0).all()
     lab0 = dio.read_label(Path(out) / "frame-000000.label.png")
     assert lab0[50, 290] == IGNORE  # the person behind the monitors is not labelled
+
+
+@pytest.mark.shared_data
+def test_office_a_labels_reader_and_clicks(shared_data, tmp_path):
+    from ffframework.config.compose import compose_config
+    from ffframework.datasets import io as dio
+    from ffframework.datasets.mesh_labels.generate import IGNORE, generate_labels, load_class_file
+    from ffframework.datasets.office_a.dataset import OFFICE_A, OfficeADataset
+    from ffframework.eval.clicks import resolve_clicks
+
+    seq = shared_data / "sun3d-office-a"
+    if not seq.is_dir():
+        pytest.skip(f"{seq} is absent")
+    settings = OfficeADataset.label_defaults  # as the cache makes them (about 15 s)
+    out = generate_labels(OFFICE_A, seq, tmp_path / "labels", settings, frames=[935, 965])
+    cf, _ = load_class_file(OFFICE_A.class_file)
+    ids = {v: k for k, v in cf.classes.items()}
+    for fid in (935, 965):
+        lab = dio.read_label(Path(out) / f"frame-{fid:06d}.label.png")
+        share = (lab != IGNORE).mean()
+        assert 0.5 < share < 0.9, share  # measured 0.63 / 0.75
+        present = set(np.unique(lab).tolist())
+        assert {ids[c] for c in ("floor", "desk", "partition", "wall", "chair", "sofa")} <= present
+        assert lab[440, 400] == ids["floor"]  # the carpet, bottom right of the middle
+    lab0 = dio.read_label(Path(out) / "frame-000935.label.png")
+    assert lab0[230, 480] == ids["bin"]  # the recycling bin right of the cubicles
+    assert lab0[120, 300] == ids["partition"]  # the back panel of the right cubicle
+    # the reader: labels and instance ids at the run's resolution; the three chairs of frame
+    # 965 in the cubicles are three instances of one class
+    ds = OfficeADataset(path=str(seq), labels=str(out), resize=[320, 240])
+    frame = ds.load_frame(30)
+    labels, inst = frame.labels.numpy(), frame.extras["instance"].numpy()
+    assert labels.shape == inst.shape == (240, 320)
+    chairs = set(np.unique(inst[labels == ids["chair"]]).tolist()) - {0}
+    assert len(chairs) >= 3, chairs
+    # the experiment's clicks: one per class, each on a pixel of its class in frame 0
+    cfg = compose_config("eval", ["experiment=office_a"])
+    clicks, where = resolve_clicks(cfg.clicks, ds)
+    assert where == "inline"
+    assert sorted(c.cls for c in clicks) == sorted(cf.classes.values())
+    first = ds.load_frame(0).labels.numpy()
+    for c in clicks:
+        assert c.frame == 0 and first[c.pixel] == ids[c.cls], c
+    with pytest.raises(ValueError, match="label_every"):
+        OfficeADataset(path=str(seq), label_every=0)

@@ -1,10 +1,11 @@
 """The reference mesh of a labelled sequence: a TSDF fused with the reference poses.
 
 Dense labels of RGB-D benchmarks are made on a reconstruction, not per image
-(ScanNet, Replica): the sequence is fused into one TSDF with the motion-capture poses,
-its surface extracted, its vertices labelled once, and the labels ray-cast back into
-the frames. A moving person is mostly carved out by the later frames that see the
-space behind it; what remains is not labelled (see :mod:`.vertex_labels`).
+(ScanNet, Replica): the sequence is fused into one TSDF with the reference poses
+(motion capture, or a reconstruction's estimate), its surface extracted, its vertices
+labelled once, and the labels ray-cast back into the frames. A moving person is mostly
+carved out by the later frames that see the space behind it; what remains is not
+labelled (see :mod:`.vertex_labels`).
 """
 
 from __future__ import annotations
@@ -112,5 +113,39 @@ def fuse_tsdf(
             float(trunc) / float(voxel),
         )
     mesh = grid.extract_triangle_mesh(weight_threshold=float(min_weight)).to_legacy()
-    mesh.compute_vertex_normals()
-    return mesh
+    return canonical_order(mesh)
+
+
+def canonical_order(mesh):
+    """``mesh`` with its vertices sorted by position and its triangles by their vertices.
+
+    Open3D extracts the surface in parallel, so the order of vertices and triangles
+    changes from run to run, and with it RANSAC's samples and the normals' sums: the
+    labels differed on about 1 % of the pixels between two runs on one machine. In a
+    fixed order they are the same every run.
+
+    Args:
+        mesh: An ``open3d.geometry.TriangleMesh`` (vertex colours kept when present).
+
+    Returns:
+        A new mesh with the same surface, canonical order and vertex normals.
+    """
+    import open3d as o3d
+
+    v = np.asarray(mesh.vertices)
+    t = np.asarray(mesh.triangles, dtype=np.int64)
+    order = np.lexsort((v[:, 2], v[:, 1], v[:, 0]))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    t = rank[t]
+    # each triangle starts at its smallest vertex (the same orientation), then rows sorted
+    shift = np.argmin(t, axis=1)
+    t = np.take_along_axis(t, (shift[:, None] + np.arange(3)) % 3, axis=1)
+    t = t[np.lexsort((t[:, 2], t[:, 1], t[:, 0]))]
+    out = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(v[order]), o3d.utility.Vector3iVector(t.astype(np.int32))
+    )
+    if mesh.has_vertex_colors():
+        out.vertex_colors = o3d.utility.Vector3dVector(np.asarray(mesh.vertex_colors)[order])
+    out.compute_vertex_normals()
+    return out
