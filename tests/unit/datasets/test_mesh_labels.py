@@ -306,3 +306,66 @@ def test_office_a_labels_reader_and_clicks(shared_data, tmp_path):
         assert c.frame == 0 and first[c.pixel] == ids[c.cls], c
     with pytest.raises(ValueError, match="label_every"):
         OfficeADataset(path=str(seq), label_every=0)
+
+
+def test_class_clicks_sit_deepest_inside_their_class():
+    from ffframework.datasets.mesh_labels.authoring import class_clicks
+
+    lab = np.full((40, 60), 255, np.uint8)
+    lab[5:35, 5:25] = 1  # a 30 x 20 block: its centre is 10 px from every side
+    lab[10:20, 40:58] = 2
+    depth = np.ones((40, 60), np.float32)
+    depth[20, 15] = 0.0  # no depth at the block's best pixel: the click moves off it
+    clicks = class_clicks(lab, depth, {1: "desk", 2: "book", 3: "absent"}, frame=4)
+    assert [c["class"] for c in clicks] == ["desk", "book"]
+    desk = clicks[0]
+    assert desk["frame"] == 4 and desk["distance"] == pytest.approx(10.0)
+    assert 5 < desk["u"] < 25 and 5 < desk["v"] < 35 and (desk["u"], desk["v"]) != (15.5, 20.5)
+    assert lab[int(desk["v"]), int(desk["u"])] == 1
+    book = clicks[1]
+    assert 10 < book["v"] < 20 and book["distance"] == pytest.approx(5.0)
+    with pytest.raises(ValueError, match="must be one"):
+        class_clicks(lab, depth[:-1], {1: "desk"})
+
+
+def test_mesh_point_and_component_views_of_a_view():
+    from ffframework.datasets.mesh_labels.authoring import (
+        component_views,
+        mesh_point,
+        overlay_labels,
+        summarise_components,
+    )
+
+    mesh = _scene_mesh()
+    v, t = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    intr = Intrinsics(40.0, 40.0, 24.0, 16.0, 48, 32)
+    pose = np.eye(4)
+    pose[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking straight down from 2 m
+    pose[:3, 3] = (0.0, 0.0, 2.0)
+    caster = MeshCaster(v, t)
+    # pixel (24, 16): its centre is half a pixel (2.5 cm on the floor) from the principal point
+    p = mesh_point(caster, intr, pose, 24.2, 16.7)
+    assert np.allclose(p, [0.025, -0.025, 0.0], atol=1e-4)
+    with pytest.raises(ValueError, match="outside"):
+        mesh_point(caster, intr, pose, 48.5, 3.0)
+    # only the floor labelled: the boxes are the unlabelled components
+    cf = parse_class_file({**CLASS_FILE, "objects": [], "boxes": []})
+    cls, _, _ = label_vertices(v, np.asarray(mesh.vertex_normals), t, cf)
+    from ffframework.datasets.mesh_labels.vertex_labels import components, cut_mask
+
+    comps = components(v, t, cut_mask(v, cls, cf) | (cls >= 0))
+    rgb = np.full((32, 48, 3), 0.5, np.float32)
+    over, comp_img, marks = component_views(
+        caster, t, cls, comps, intr, pose, rgb, label_min_pixels=5
+    )
+    assert over.shape == comp_img.shape == (32, 48, 3) and over.dtype == np.uint8
+    assert marks and all(0 <= u < 48 and 0 <= row < 32 for _, u, row in marks)
+    table = summarise_components(v, comps, top=5)
+    assert all(a["vertices"] >= b["vertices"] for a, b in zip(table, table[1:]))
+    # the boxes stand on the floor, 0.2 m high (the floor slab's underside is the other)
+    boxes = [c for c in table if c["max"][2] == pytest.approx(0.2, abs=1e-3)]
+    assert boxes and all(c["min"][2] == pytest.approx(0.0, abs=2e-3) for c in boxes)
+    lab = np.full((32, 48), 255, np.uint8)
+    lab[:, :10] = 1
+    img = overlay_labels(rgb, lab, [(255, 0, 0)])
+    assert img[0, 0, 0] > img[0, 0, 1] and img[0, 20, 0] == img[0, 20, 1] < 64
