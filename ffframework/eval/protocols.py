@@ -295,6 +295,7 @@ def _extra_tables(entries: list[dict], methods: Sequence[str], names: Sequence[s
         tab = scene_table(entries, methods, key, "miou")
         if any(v is not None for row in tab.values() for v in row.values()):
             md += [f"{title}:", "", results_table(tab, methods, names), ""]
+            md += _subset_per_class(entries, key, title)
     part = scene_table(entries, methods, "part", "part_iou")
     if any(v is not None for row in part.values() for v in row.values()):
         md += [
@@ -325,6 +326,35 @@ def _extra_tables(entries: list[dict], methods: Sequence[str], names: Sequence[s
         ]
         md += ["Per-class IoU (%):", "", markdown_table(per_class, cols), ""]
     return md
+
+
+def _subset_per_class(entries: list[dict], key: str, title: str) -> list[str]:
+    """Per-class IoU on a subset, for the classes with ground truth in it.
+
+    A subset's mIoU averages over every class a method predicts there, so with one class
+    in the subset (the unclicked chairs) it is that class's IoU over the number of classes
+    predicted; the class's own IoU (its recall: the subset holds no other ground truth) is
+    the telling number.
+    """
+    from ffframework.io.tables import markdown_table
+
+    rows, present = [], {}
+    for e in entries:
+        for m, res in e["methods"].items():
+            sub = res.get(key)
+            if not sub or not sub.get("confusion_matrix"):
+                continue
+            gt = np.asarray(sub["confusion_matrix"]).sum(axis=1)
+            names = [c for c, n in zip(sub["classes"], gt, strict=True) if n > 0]
+            present.update(dict.fromkeys(names))
+            row = {"scene": e["scene"], "method": m}
+            row.update({c: fmt_pct(sub["per_class_iou"].get(c)) for c in names})
+            rows.append(row)
+    if not rows or not present:
+        return []
+    where = title.split(" on ", 1)[1]
+    head = f"Per-class IoU (%) on {where} (the classes with ground truth there):"
+    return [head, "", markdown_table(rows, ["scene", "method", *present]), ""]
 
 
 # --------------------------------------------------------------------------- a finished run

@@ -135,3 +135,28 @@ def test_eval_colours_are_the_viewers_class_colours():
     assert tuple(out[1, 0]) == (0, 0, 0) and tuple(out[1, 2]) == (0, 0, 0)
     assert tuple(out[0, 2]) == (0, 0, 0)
     assert tuple(colourise(ids)[0, 2]) == class_colour(25)
+
+
+def test_results_markdown_has_the_per_class_iou_of_a_subset():
+    from ffframework.eval.metrics import SegmentationScore
+    from ffframework.eval.protocols import _extra_tables
+
+    classes = ["floor", "chair", "sofa"]
+    whole = SegmentationScore(classes)
+    whole.add(np.array([[0, 1, 2, 1]]), np.array([[0, 1, 2, 1]]))
+    # the unclicked chairs: 4 chair pixels, 3 labelled chair, 1 sofa
+    sub = SegmentationScore(classes)
+    sub.add(np.array([[1, 1, 1, 2]]), np.array([[1, 1, 1, 1]]))
+    entry = {
+        "scene": "office-a",
+        "classes": classes,
+        "methods": {"fused": {**whole.to_dict(), "unclicked": sub.to_dict()}},
+    }
+    md = "\n".join(_extra_tables([entry], ["fused"], ["office-a"]))
+    assert "mIoU (%) on the instances that were not clicked" in md
+    head = "Per-class IoU (%) on the instances that were not clicked"
+    assert head in md
+    table = md.split(head, 1)[1]
+    # only the class with ground truth in the subset, at its recall (no false positives there)
+    assert "| scene | method | chair |" in table and "| office-a | fused | 75.0 |" in table
+    assert "unseen" not in md and "not visible" not in md
