@@ -4,8 +4,8 @@ The class file (``classes.yaml`` of each labelled dataset: ``tum_desk``, ``offic
 
 * ``classes``: label id -> class name (0 is never a class: unlabelled);
 * ``planes``: the large planar surfaces (desk top, floor, walls), each as a hand
-  estimate ``normal . x + offset = 0`` and a box ``region``; RANSAC
-  (``open3d``'s ``segment_plane``) refines each on the vertices near the estimate,
+  estimate ``normal . x + offset = 0`` and a box ``region``; a seeded RANSAC
+  (``hypotheses`` planes, 256 unless set) refines each on the vertices near the estimate,
   and the vertices within ``tol`` of the refined plane whose normal agrees take its class;
   the non-plane vertices less than ``clear`` above it (papers, cables) stay unlabelled and
   are cut out of the components;
@@ -49,6 +49,7 @@ class Plane:
     search: float = 0.05
     max_angle_deg: float = 30.0
     clear: float = 0.0
+    hypotheses: int = 256
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,7 @@ def parse_class_file(raw: Mapping[str, Any]) -> ClassFile:
                 float(p.get("search", 0.05)),
                 float(p.get("max_angle_deg", 30.0)),
                 float(p.get("clear", 0.0)),
+                int(p.get("hypotheses", 256)),
             )
         except (KeyError, TypeError, IndexError) as exc:
             raise ValueError(
@@ -253,7 +255,9 @@ def plane_vertices(
             f"class file: plane {plane.cls!r} has {len(idx)} vertices within {plane.search} m of "
             "its estimate inside its region; check normal/offset/region"
         )
-    fit_n, fit_d = ransac_plane(vertices[idx], plane.tol, n, seed=seed)
+    fit_n, fit_d = ransac_plane(
+        vertices[idx], plane.tol, n, hypotheses=plane.hypotheses, seed=seed
+    )
     cos = np.cos(np.radians(plane.max_angle_deg))
     on = (
         _in_box(vertices, plane.region_min, plane.region_max)

@@ -6,8 +6,10 @@
 classes: {1: desk, 2: floor, 3: wall, 4: monitor, 5: keyboard, 6: mouse, 7: book, 8: phone,
           9: carton, 10: cup, 11: pens, 12: chair, 13: controller}
 planes:
-  # the desk top, and the layer of papers and cables on it (cut out, unlabelled)
-  - {class: desk, normal: [0, 0, 1], offset: -0.772, region: [[-1.3, -1.3, 0.6], [1.3, 2.6, 0.9]], clear: 0.02}
+  # the desk top, and the layer of papers and cables on it (cut out, unlabelled); 8192 RANSAC
+  # hypotheses: with 256 the fitted plane moved by mm with the mesh's vertex order, and with
+  # it the cut (one fit joined the right monitor and the phone through a cable)
+  - {class: desk, normal: [0, 0, 1], offset: -0.772, region: [[-1.3, -1.3, 0.6], [1.3, 2.6, 0.9]], clear: 0.02, hypotheses: 8192}
   - {class: floor, normal: [0, 0, 1], offset: -0.049, region: [[-3, -3, -0.2], [2, 3, 0.25]]}
   - {class: wall, normal: [1, 0, 0], offset: 2.23, region: [[-2.6, -3, 0.0], [-2.0, 3, 2.0]]}
 objects:

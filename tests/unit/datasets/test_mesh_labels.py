@@ -182,6 +182,10 @@ def test_small_patches_take_the_one_instance_around_them():
     assert fill_patches(cls2, inst2, t, below=int(hole.sum())) == 0
     with pytest.raises(ValueError, match="fill_below"):
         parse_class_file({**CLASS_FILE, "fill_below": -1})
+    # the RANSAC effort of a plane is the class file's (256 unless set)
+    assert parse_class_file(CLASS_FILE).planes[0].hypotheses == 256
+    more = {**CLASS_FILE["planes"][0], "hypotheses": 1024}
+    assert parse_class_file({**CLASS_FILE, "planes": [more]}).planes[0].hypotheses == 1024
 
 
 def test_ray_cast_depth_and_classes_of_a_view():
@@ -252,7 +256,7 @@ def test_real_labels_of_a_few_frames_are_sane(shared_data, tmp_path):
         lab = dio.read_label(Path(out) / f"frame-{fid:06d}.label.png")
         inst = dio.read_label(Path(out) / f"frame-{fid:06d}.instance.png")
         share = (lab != IGNORE).mean()
-        # measured 0.47 / 0.50 with every 2nd frame fused (the cached labels); passes with every 8th
+        # measured 0.56 / 0.66 with every 2nd frame fused (the cached labels), 0.54 / 0.66 every 8th
         assert 0.4 < share < 0.85, share
         present = set(np.unique(lab).tolist())
         assert {ids["desk"], ids["monitor"], ids["keyboard"], ids["book"]} <= present
