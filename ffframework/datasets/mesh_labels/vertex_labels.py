@@ -153,6 +153,8 @@ def parse_class_file(raw: Mapping[str, Any]) -> ClassFile:
             raise ValueError(
                 f"class file: {where} needs class, normal, offset, region: {exc}"
             ) from exc
+        if plane.hypotheses < 1:
+            raise ValueError(f"class file: {where}.hypotheses must be >= 1, got {plane.hypotheses}")
         cf.planes.append(plane)
     for k, o in enumerate(raw.get("objects") or []):
         try:

@@ -186,6 +186,8 @@ def test_small_patches_take_the_one_instance_around_them():
     assert parse_class_file(CLASS_FILE).planes[0].hypotheses == 256
     more = {**CLASS_FILE["planes"][0], "hypotheses": 1024}
     assert parse_class_file({**CLASS_FILE, "planes": [more]}).planes[0].hypotheses == 1024
+    with pytest.raises(ValueError, match="hypotheses"):
+        parse_class_file({**CLASS_FILE, "planes": [{**more, "hypotheses": 0}]})
 
 
 def test_ray_cast_depth_and_classes_of_a_view():
