@@ -367,7 +367,8 @@ def test_mesh_point_and_component_views_of_a_view():
     assert over.shape == comp_img.shape == (32, 48, 3) and over.dtype == np.uint8
     assert marks and all(0 <= u < 48 and 0 <= row < 32 for _, u, row in marks)
     table = summarise_components(v, comps, top=5)
-    assert all(a["vertices"] >= b["vertices"] for a, b in zip(table, table[1:]))
+    counts = [c["vertices"] for c in table]
+    assert counts == sorted(counts, reverse=True)
     # the boxes stand on the floor, 0.2 m high (the floor slab's underside is the other)
     boxes = [c for c in table if c["max"][2] == pytest.approx(0.2, abs=1e-3)]
     assert boxes and all(c["min"][2] == pytest.approx(0.0, abs=2e-3) for c in boxes)
