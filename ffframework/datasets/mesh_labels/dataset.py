@@ -19,38 +19,15 @@ INSTANCE_PATTERN = "frame-{id:06d}.instance.png"
 class MeshLabelledMixin:
     """Frames that carry mesh-made labels and ``extras["instance"]`` (instance ids, 0 = none).
 
-    Put before the layout's reader class; that class sets :attr:`labelled` (what is
-    labelled) and :attr:`label_defaults` (its generation settings).
-
-    Args:
-        path: The sequence folder.
-        labels: Labels folder, or None for the cached labels of ``path`` (generated first
-            when absent).
-        label_pattern: File name of a frame's label image.
-        label_every: Every n-th frame is labelled (generation setting; None: the
-            reader's default).
-        band: Ignore band at class boundaries, pixels at 640x480 (generation setting).
-        **common: The options of the layout's reader.
+    The reader class sets :attr:`labelled` (what is labelled) and :attr:`label_defaults`
+    (its generation settings); ``labels: null`` takes the labels from the cache,
+    generated there at first use.
     """
 
     labelled: LabelledSequence
     label_defaults: LabelSettings = LabelSettings()
     name: str
     labels_dir: Path | None
-
-    def __init__(
-        self,
-        path: str | None = None,
-        labels: str | None = None,
-        label_pattern: str = "frame-{id:06d}.label.png",
-        label_every: int | None = None,
-        band: int = 3,
-        **common: Any,
-    ) -> None:
-        if labels is None:
-            every = self.label_defaults.label_every if label_every is None else label_every
-            labels = self.cached_labels(path, every, band)
-        super().__init__(path=path, labels=labels, label_pattern=label_pattern, **common)  # type: ignore[call-arg]
 
     def cached_labels(self, path: str | None, label_every: int, band: int) -> str:
         """The cached labels folder of the sequence at ``path`` (generated first if absent).

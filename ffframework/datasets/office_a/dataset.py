@@ -10,6 +10,7 @@ reference poses are the 3DMatch reconstruction's estimates (no motion capture).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from ffframework.datasets.mesh_labels.dataset import MeshLabelledMixin
 from ffframework.datasets.mesh_labels.generate import LabelledSequence, LabelSettings
@@ -28,11 +29,27 @@ OFFICE_A = LabelledSequence(
 class OfficeADataset(MeshLabelledMixin, ThreeDMatchDataset):
     """3DMatch-layout reader whose frames carry the ``office_a`` labels and instance ids.
 
-    Options: those of :class:`~ffframework.datasets.mesh_labels.dataset.MeshLabelledMixin`
-    (``labels``, ``label_every``, ``band``) and of
-    :class:`~ffframework.datasets.threedmatch.ThreeDMatchDataset`.
+    Args:
+        labels: Labels folder, or None for the cached labels of ``path`` (generated
+            first when absent).
+        label_every: Every n-th frame is labelled (generation setting).
+        band: Ignore band at class boundaries, pixels at 640x480 (generation setting).
+        **common: The options of :class:`~ffframework.datasets.threedmatch.ThreeDMatchDataset`.
     """
 
     name = "office_a"
     labelled = OFFICE_A
     label_defaults = LabelSettings(fuse_stride=1, label_every=5, depth_max=5.0, trunc=0.08)
+
+    def __init__(
+        self,
+        path: str | None = None,
+        labels: str | None = None,
+        label_pattern: str = "frame-{id:06d}.label.png",
+        label_every: int = 5,
+        band: int = 3,
+        **common: Any,
+    ) -> None:
+        if labels is None:
+            labels = self.cached_labels(path, label_every, band)
+        super().__init__(path=path, labels=labels, label_pattern=label_pattern, **common)

@@ -9,6 +9,7 @@ there at first use (:mod:`ffframework.datasets.mesh_labels.generate`).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from ffframework.datasets.mesh_labels.dataset import MeshLabelledMixin
 from ffframework.datasets.mesh_labels.generate import LabelledSequence, LabelSettings
@@ -23,11 +24,27 @@ TUM_DESK = LabelledSequence("tum_desk", CLASS_FILE, lambda path: TUMDataset(path
 class TUMDeskDataset(MeshLabelledMixin, TUMDataset):
     """TUM reader whose frames carry the ``tum_desk`` labels and instance ids.
 
-    Options: those of :class:`~ffframework.datasets.mesh_labels.dataset.MeshLabelledMixin`
-    (``labels``, ``label_every``, ``band``) and of
-    :class:`~ffframework.datasets.tum.TUMDataset`.
+    Args:
+        labels: Labels folder, or None for the cached labels of ``path`` (generated
+            first when absent).
+        label_every: Every n-th frame is labelled (generation setting).
+        band: Ignore band at class boundaries, pixels at 640x480 (generation setting).
+        **common: The options of :class:`~ffframework.datasets.tum.TUMDataset`.
     """
 
     name = "tum_desk"
     labelled = TUM_DESK
     label_defaults = LabelSettings(fuse_stride=2, label_every=20)
+
+    def __init__(
+        self,
+        path: str | None = None,
+        labels: str | None = None,
+        label_pattern: str = "frame-{id:06d}.label.png",
+        label_every: int = 20,
+        band: int = 3,
+        **common: Any,
+    ) -> None:
+        if labels is None:
+            labels = self.cached_labels(path, label_every, band)
+        super().__init__(path=path, labels=labels, label_pattern=label_pattern, **common)
