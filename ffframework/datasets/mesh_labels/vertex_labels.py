@@ -257,9 +257,7 @@ def plane_vertices(
             f"class file: plane {plane.cls!r} has {len(idx)} vertices within {plane.search} m of "
             "its estimate inside its region; check normal/offset/region"
         )
-    fit_n, fit_d = ransac_plane(
-        vertices[idx], plane.tol, n, hypotheses=plane.hypotheses, seed=seed
-    )
+    fit_n, fit_d = ransac_plane(vertices[idx], plane.tol, n, hypotheses=plane.hypotheses, seed=seed)
     cos = np.cos(np.radians(plane.max_angle_deg))
     on = (
         _in_box(vertices, plane.region_min, plane.region_max)
