@@ -155,6 +155,39 @@ class Click:
         return pixel_index(self.v), pixel_index(self.u)
 
 
+def interior_pixel(
+    mask: Any, min_dist: float = 0.0, valid: Any = None
+) -> tuple[float, float, float] | None:
+    """The most interior pixel of ``mask``: ``(u, v, distance to its edge)``.
+
+    The distance is the Euclidean distance to the nearest pixel outside ``mask`` (the
+    image border counts as outside), so a click there sits as deep inside the region as
+    the image allows.
+
+    Args:
+        mask: ``(H, W)`` bool region.
+        min_dist: Smallest distance accepted (pixels).
+        valid: ``(H, W)`` bool where the pixel may lie (e.g. valid depth), or None.
+
+    Returns:
+        ``(u, v, distance)`` with ``u``, ``v`` pixel centres (``+0.5``), or None when no
+        pixel of the region (where valid) is at least ``min_dist`` from its edge.
+    """
+    import numpy as np
+    from scipy.ndimage import distance_transform_edt
+
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return None
+    dist = distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
+    if valid is not None:
+        dist = np.where(np.asarray(valid, dtype=bool), dist, 0.0)
+    r, c = divmod(int(np.argmax(dist)), mask.shape[1])
+    if dist[r, c] <= 0 or dist[r, c] < min_dist:
+        return None
+    return c + 0.5, r + 0.5, float(dist[r, c])
+
+
 def _parse(entry: Any, where: str) -> Click:
     if not isinstance(entry, dict):
         raise ValueError(

@@ -45,7 +45,7 @@ def class_clicks(
     Raises:
         ValueError: The images' shapes differ.
     """
-    from scipy import ndimage
+    from ffframework.datasets.clicks import interior_pixel
 
     labels, depth = np.asarray(labels), np.asarray(depth)
     if labels.shape != depth.shape or labels.ndim != 2:
@@ -54,23 +54,14 @@ def class_clicks(
         )
     out = []
     for cid, name in sorted(names.items()):
-        mask = (labels == cid) & (cid != ignore)
-        if not mask.any():
+        if cid == ignore:
             continue
-        # padded so that the image border counts as a boundary
-        dist = ndimage.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
-        dist[~mask | ~(depth > 0)] = 0.0
-        if not (dist > 0).any():
+        got = interior_pixel(labels == cid, valid=depth > 0)
+        if got is None:
             continue
-        v, u = np.unravel_index(int(np.argmax(dist)), dist.shape)
+        u, v, dist = got
         out.append(
-            {
-                "frame": int(frame),
-                "u": float(u) + 0.5,
-                "v": float(v) + 0.5,
-                "class": str(name),
-                "distance": round(float(dist[v, u]), 1),
-            }
+            {"frame": int(frame), "u": u, "v": v, "class": str(name), "distance": round(dist, 1)}
         )
     return out
 

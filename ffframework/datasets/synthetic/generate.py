@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ffframework.datasets.clicks import interior_pixel
 from ffframework.datasets.configs import SYNTHETIC_CLASSES, GeneratorConfig
 
 log = logging.getLogger(__name__)
@@ -220,20 +221,6 @@ def build_scene(cfg: GeneratorConfig, attempt: int = 0):
     return objects, lights, poses, intr
 
 
-def pick_click(mask: np.ndarray, min_dist: float) -> tuple[float, float, float] | None:
-    """The most interior pixel of ``mask``: ``(u, v, distance to its edge)``, None if too thin."""
-    from scipy.ndimage import distance_transform_edt
-
-    if not mask.any():
-        return None
-    dist = distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
-    k = int(np.argmax(dist))
-    r, c = divmod(k, mask.shape[1])
-    if dist[r, c] < min_dist:
-        return None
-    return c + 0.5, r + 0.5, float(dist[r, c])
-
-
 #: Below this image width objects are too few pixels wide for interior clicks; clicks then
 #: only need to fall on the object.
 INTERIOR_CLICK_MIN_WIDTH = 128
@@ -252,7 +239,7 @@ def _class_clicks(
     for cid, name in class_map.items():
         best = None
         for iid in sorted(i for i, c in inst_class.items() if c == cid):
-            got = pick_click(inst == iid, min_dist)
+            got = interior_pixel(inst == iid, min_dist)
             if got is not None and (best is None or got[2] > best[2]):
                 best = got
         if best is None:
@@ -370,7 +357,7 @@ def generate_scene(out_dir: str | Path, cfg: Any = None, overwrite: bool = False
         if "mug" in gcfg.classes and (part_click is None or part_click["dist"] < 2.0):
             # a handle click for the specialisation experiment: the first frame with an interior
             # handle pixel, else the handle pixel farthest from its edge over all frames
-            got = pick_click(gt.part_id == handle_id, 1.0)
+            got = interior_pixel(gt.part_id == handle_id, 1.0)
             if got is not None and (part_click is None or got[2] > part_click["dist"]):
                 part_click = {
                     "frame": k,
