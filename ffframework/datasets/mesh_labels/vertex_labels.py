@@ -305,8 +305,6 @@ def label_vertices(
     Raises:
         ValueError: An object's seed lies farther than ``seed_tol`` from every non-plane vertex.
     """
-    import open3d as o3d
-
     vertices = np.asarray(vertices, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
     triangles = np.asarray(triangles, dtype=np.int64)
@@ -320,16 +318,9 @@ def label_vertices(
         next_inst += 1
     planar = cut_mask(vertices, cls, cf)
     # components of the surface left once the planes are cut out
-    keep = ~planar[triangles].any(axis=1)
-    sub = o3d.geometry.TriangleMesh(
-        o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(triangles[keep])
-    )
-    tri_comp, _, _ = sub.cluster_connected_triangles()
-    tri_comp = np.asarray(tri_comp, dtype=np.int64)
-    comp = np.full(n, UNLABELLED, dtype=np.int64)
-    comp[triangles[keep].ravel()] = np.repeat(tri_comp, 3)
+    comp, count = _clusters(vertices, triangles, planar)
     free = np.flatnonzero((comp >= 0) & ~planar)
-    facts: dict[str, Any] = {"components": int(tri_comp.max() + 1) if len(tri_comp) else 0}
+    facts: dict[str, Any] = {"components": count}
     claimed: dict[int, str] = {}
     for obj in cf.objects:
         if not len(free):
@@ -414,10 +405,14 @@ def fill_patches(cls: np.ndarray, inst: np.ndarray, triangles: np.ndarray, below
     return int(take.sum())
 
 
-def components(vertices: np.ndarray, triangles: np.ndarray, exclude: np.ndarray) -> np.ndarray:
-    """``(N,)`` connected-component id of each vertex of the triangles without excluded vertices.
+def _clusters(
+    vertices: np.ndarray, triangles: np.ndarray, exclude: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """Connected components of the triangles without excluded vertices.
 
-    For choosing seeds by hand (rendered views of the components); ``-1`` elsewhere.
+    Returns:
+        ``(N,)`` component id of each vertex (:data:`UNLABELLED` where none) and the
+        number of components.
     """
     import open3d as o3d
 
@@ -428,6 +423,14 @@ def components(vertices: np.ndarray, triangles: np.ndarray, exclude: np.ndarray)
         o3d.utility.Vector3iVector(triangles[keep]),
     )
     tri_comp = np.asarray(sub.cluster_connected_triangles()[0], dtype=np.int64)
-    comp = np.full(len(vertices), -1, dtype=np.int64)
+    comp = np.full(len(vertices), UNLABELLED, dtype=np.int64)
     comp[triangles[keep].ravel()] = np.repeat(tri_comp, 3)
-    return comp
+    return comp, int(tri_comp.max() + 1) if len(tri_comp) else 0
+
+
+def components(vertices: np.ndarray, triangles: np.ndarray, exclude: np.ndarray) -> np.ndarray:
+    """``(N,)`` connected-component id of each vertex of the triangles without excluded vertices.
+
+    For choosing seeds by hand (rendered views of the components); ``-1`` elsewhere.
+    """
+    return _clusters(vertices, triangles, exclude)[0]
