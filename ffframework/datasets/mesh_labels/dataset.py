@@ -20,8 +20,8 @@ class MeshLabelledMixin:
     """Frames that carry mesh-made labels and ``extras["instance"]`` (instance ids, 0 = none).
 
     The reader class sets :attr:`labelled` (what is labelled) and :attr:`label_defaults`
-    (its generation settings); ``labels: null`` takes the labels from the cache,
-    generated there at first use.
+    (its generation settings; ``label_every`` and ``band`` come from the reader's own
+    options); ``labels: null`` takes the labels from the cache, generated there at first use.
     """
 
     labelled: LabelledSequence

@@ -18,9 +18,7 @@ from ffframework.datasets.threedmatch import ThreeDMatchDataset
 
 #: The committed class file of the office cubicles.
 CLASS_FILE = Path(__file__).with_name("classes.yaml")
-#: The labels of office-a: its TSDF fused from every frame, to 5 m (the back wall is at 4 m)
-#: with an 8 cm truncation (at 4 cm the far desk tops, seen at grazing angles, keep holes
-#: that show the panels below them), every 5th frame labelled.
+#: What office-a's labels are made from and read with.
 OFFICE_A = LabelledSequence(
     "office_a", CLASS_FILE, lambda path: ThreeDMatchDataset(path=path, invalid_depth=[65535])
 )
@@ -39,7 +37,9 @@ class OfficeADataset(MeshLabelledMixin, ThreeDMatchDataset):
 
     name = "office_a"
     labelled = OFFICE_A
-    label_defaults = LabelSettings(fuse_stride=1, label_every=5, depth_max=5.0, trunc=0.08)
+    # the TSDF of every frame, to 5 m (the back wall is at 4 m) with an 8 cm truncation (at
+    # 4 cm the far desk tops, seen at grazing angles, keep holes that show the panels below)
+    label_defaults = LabelSettings(fuse_stride=1, depth_max=5.0, trunc=0.08)
 
     def __init__(
         self,

@@ -17,7 +17,7 @@ from ffframework.datasets.tum import TUMDataset
 
 #: The committed class file of the fr1/xyz desk.
 CLASS_FILE = Path(__file__).with_name("classes.yaml")
-#: The labels of fr1/xyz: its TSDF fused from every 2nd frame, every 20th frame labelled.
+#: What fr1/xyz's labels are made from and read with.
 TUM_DESK = LabelledSequence("tum_desk", CLASS_FILE, lambda path: TUMDataset(path=path))
 
 
@@ -34,7 +34,8 @@ class TUMDeskDataset(MeshLabelledMixin, TUMDataset):
 
     name = "tum_desk"
     labelled = TUM_DESK
-    label_defaults = LabelSettings(fuse_stride=2, label_every=20)
+    # the TSDF of every 2nd frame
+    label_defaults = LabelSettings(fuse_stride=2)
 
     def __init__(
         self,
