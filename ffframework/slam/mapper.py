@@ -164,15 +164,25 @@ class Mapper:
     def _feature_targets(self, kf: Keyframe, gen: torch.Generator) -> tuple[Tensor, Tensor]:
         """Pixels ``(n, 2)`` and targets ``(n, k)`` of one frame's sparse feature supervision.
 
-        Random valid cell centres with their own features (paper Sec. III-A: supervision at
-        feature-map resolution).
+        ``cells``: random valid cell centres with their own features (paper Sec. III-A:
+        supervision at feature-map resolution). ``pixels``: as many random positions in the
+        rectangle of the valid cell centres, with the bilinearly interpolated feature there
+        (so no target mixes in an ignored border cell).
         """
         assert kf.features is not None
         k, fh, fw = kf.features.shape
         h, w = kf.hw
         flat, centres = self._cells((fh, fw), (h, w))
-        n = min(self.cfg.feature_rays_per_frame, flat.numel())
         dev = self.state.device
+        if self.cfg.feature_targets == "pixels":
+            from ffframework.frontends.sampling import sample_features
+
+            n = self.cfg.feature_rays_per_frame
+            lo, hi = centres.min(dim=0).values, centres.max(dim=0).values  # (2,) each
+            uv = lo + (hi - lo) * torch.rand((n, 2), generator=gen, device=dev)
+            # in float32: half-precision coordinates would round to a quarter pixel
+            return uv, sample_features(kf.features.float(), uv, (h, w))
+        n = min(self.cfg.feature_rays_per_frame, flat.numel())
         pick = torch.randint(flat.numel(), (n,), generator=gen, device=dev)
         return centres[pick], kf.features.reshape(k, -1)[:, flat[pick]].T.float()
 

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["MapperConfig"]
+__all__ = ["FEATURE_TARGETS", "MapperConfig"]
+
+#: Values of ``mapper.feature_targets``.
+FEATURE_TARGETS = ("cells", "pixels")
 
 
 @dataclass
@@ -26,6 +29,13 @@ class MapperConfig:
         feature_rays_per_frame: Feature-map cells supervised per window frame (at the
             cell centres, each target a cell's own feature: the paper's supervision at
             feature-map resolution).
+        feature_targets: Where the feature rays go: ``cells`` (random valid cell centres,
+            each target that cell's feature: the paper's supervision at feature-map
+            resolution) | ``pixels`` (random sub-pixel positions between the valid cell
+            centres, each target the feature map bilinearly interpolated there, the
+            per-pixel convention of the 2D baseline and ``voxel_fusion``: over the steps
+            every surface point of a keyframe is supervised, not the few hundred under
+            its cell centres).
         window: Frames per step: the current frame plus ``window - 1`` keyframes (iMAP:
             3 by loss + the newest + the current frame).
         lr: Adam learning rate of the network and renderer parameters; higher than
@@ -53,6 +63,7 @@ class MapperConfig:
     bootstrap_iterations: int = 100
     rays_per_frame: int = 200
     feature_rays_per_frame: int = 100
+    feature_targets: str = "cells"
     window: int = 5
     lr: float = 0.005
     pose_lr: float = 0.001
@@ -76,6 +87,11 @@ class MapperConfig:
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"mapper.{name} must be >= 0, got {getattr(self, name)}")
+        if self.feature_targets not in FEATURE_TARGETS:
+            raise ValueError(
+                f"mapper.feature_targets must be one of {FEATURE_TARGETS}, "
+                f"got {self.feature_targets!r}"
+            )
         if self.window < 1:
             raise ValueError(f"mapper.window must be >= 1, got {self.window}")
         if self.rays_per_frame < 1:

@@ -172,21 +172,31 @@ def test_feature_channels_must_match():
 
 
 @pytest.mark.parametrize(
-    ("kw", "msg"), [({"window": 0}, "window"), ({"lr": 0}, "lr"), ({"grid": [8]}, "grid")]
+    ("kw", "msg"),
+    [
+        ({"window": 0}, "window"),
+        ({"lr": 0}, "lr"),
+        ({"grid": [8]}, "grid"),
+        ({"feature_targets": "voxels"}, "feature_targets"),
+    ],
 )
 def test_bad_config(kw, msg):
     with pytest.raises(ValueError, match=msg):
         MapperConfig(**kw)
 
 
-def test_feature_targets_are_cell_centres_with_their_own_features():
-    # a feature map linear in the pixel coordinates: every target must equal the linear
-    # function at its pixel
-    st, _ = _setup(feature_rays_per_frame=20)
+def _linear_feature_targets(targets: str, n: int):
+    """Feature targets of a map linear in the pixel coordinates, with a 1-cell ignored border.
+
+    Returns:
+        ``(uv, target, expected, u, v)``: the targets' pixels and features, the linear
+        function at those pixels, and the cell centres' ``u`` (W',) and ``v`` (H',).
+    """
+    st, _ = _setup(feature_rays_per_frame=n)
     mapper = Mapper(
         st,
         EveryNKeyframePolicy(n=2),
-        MapperConfig(feature_rays_per_frame=20),
+        MapperConfig(feature_rays_per_frame=n, feature_targets=targets),
         ignore_border=(1, 1),
     )
     fh, fw = 6, 8
@@ -199,16 +209,36 @@ def test_feature_targets_are_cell_centres_with_their_own_features():
     fmap = coef[:, :1, None] * uu + coef[:, 1:2, None] * vv + coef[:, 2:, None]  # (K, fh, fw)
     kf = st.add_keyframe(frame, look_pose(0, 0, 0), fmap)
     uv, target = mapper._feature_targets(kf, torch.Generator().manual_seed(TEST_SEED))
-    assert uv.shape == (20, 2) and target.shape == (20, K)
+    assert uv.shape == (n, 2) and target.shape == (n, K)
     # inside the rectangle of the centres of the cells that are not in the ignored border
     lo, hi = torch.stack([u[1], v[1]]) - 1e-4, torch.stack([u[-2], v[-2]]) + 1e-4
     assert bool((uv >= lo).all()) and bool((uv <= hi).all())
     expected = uv[:, :1] * coef[:, 0] + uv[:, 1:] * coef[:, 1] + coef[:, 2]
+    return uv, target, expected, u, v
+
+
+def _on_centres(uv, u, v):
+    return torch.isclose(uv[:, :1], u).any(1) & torch.isclose(uv[:, 1:], v).any(1)
+
+
+def test_feature_targets_are_cell_centres_with_their_own_features():
+    uv, target, expected, u, v = _linear_feature_targets("cells", 20)
     # keyframes may store features in half precision: compare at its resolution
     torch.testing.assert_close(target, expected, rtol=2e-3, atol=1e-2)
-    on_centres = torch.isclose(uv[:, :1], u).any(1) & torch.isclose(uv[:, 1:], v).any(1)
-    # the targets sit on cell centres
-    assert bool(on_centres.all())
+    assert bool(_on_centres(uv, u, v).all())
+
+
+def test_pixel_feature_targets_interpolate_between_the_valid_cell_centres():
+    uv, target, expected, u, v = _linear_feature_targets("pixels", 400)
+    # bilinear interpolation of a linear map is exact: every target is the function at its
+    # own pixel, also between the cell centres
+    torch.testing.assert_close(target, expected, rtol=2e-3, atol=1e-2)
+    assert not bool(_on_centres(uv, u, v).any())
+    # spread over the whole valid rectangle, not a few positions
+    assert uv.unique(dim=0).shape[0] == 400
+    span = torch.stack([u[-2] - u[1], v[-2] - v[1]])
+    assert bool((uv.min(0).values - torch.stack([u[1], v[1]]) < 0.05 * span).all())
+    assert bool((torch.stack([u[-2], v[-2]]) - uv.max(0).values < 0.05 * span).all())
 
 
 def test_final_pass_weighs_every_keyframe_the_same(monkeypatch):
