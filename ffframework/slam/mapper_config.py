@@ -10,10 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["FEATURE_TARGETS", "MapperConfig"]
+__all__ = ["FEATURE_SAMPLING", "FEATURE_TARGETS", "MapperConfig"]
 
 #: Values of ``mapper.feature_targets``.
 FEATURE_TARGETS = ("cells", "pixels")
+#: Values of ``mapper.feature_sampling``.
+FEATURE_SAMPLING = ("uniform", "active")
 
 
 @dataclass
@@ -36,6 +38,11 @@ class MapperConfig:
             per-pixel convention of the 2D baseline and ``voxel_fusion``: over the steps
             every surface point of a keyframe is supervised, not the few hundred under
             its cell centres).
+        feature_sampling: How the ``cells`` targets are drawn: ``uniform`` | ``active``
+            (iMAP's active sampling applied to the feature loss: each
+            valid cell with a probability proportional to its latest feature loss, mixed
+            with ``uniform_fraction`` drawn uniformly; cells not supervised yet weigh as
+            much as the worst one, so every cell is visited).
         window: Frames per step: the current frame plus ``window - 1`` keyframes (iMAP:
             3 by loss + the newest + the current frame).
         lr: Adam learning rate of the network and renderer parameters; higher than
@@ -64,6 +71,7 @@ class MapperConfig:
     rays_per_frame: int = 200
     feature_rays_per_frame: int = 100
     feature_targets: str = "cells"
+    feature_sampling: str = "uniform"
     window: int = 5
     lr: float = 0.005
     pose_lr: float = 0.001
@@ -91,6 +99,16 @@ class MapperConfig:
             raise ValueError(
                 f"mapper.feature_targets must be one of {FEATURE_TARGETS}, "
                 f"got {self.feature_targets!r}"
+            )
+        if self.feature_sampling not in FEATURE_SAMPLING:
+            raise ValueError(
+                f"mapper.feature_sampling must be one of {FEATURE_SAMPLING}, "
+                f"got {self.feature_sampling!r}"
+            )
+        if self.feature_sampling == "active" and self.feature_targets != "cells":
+            raise ValueError(
+                "mapper.feature_sampling=active draws feature cells by their loss: it needs "
+                f"mapper.feature_targets=cells, got {self.feature_targets!r}"
             )
         if self.window < 1:
             raise ValueError(f"mapper.window must be >= 1, got {self.window}")
