@@ -161,31 +161,18 @@ class Mapper:
             self._cell_cache[key] = (flat, centres[flat])
         return self._cell_cache[key]
 
-    def _feature_targets(
-        self, kf: Keyframe, gen: torch.Generator
-    ) -> tuple[Tensor, Tensor, Tensor | None]:
+    def _feature_targets(self, kf: Keyframe, gen: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
         """Pixels ``(n, 2)``, targets ``(n, k)`` and cells ``(n,)`` of one frame's feature rays.
 
-        ``cells``: random valid cell centres with their own features (paper Sec. III-A:
-        supervision at feature-map resolution), drawn uniformly or by their latest loss
+        Random valid cell centres with their own features (paper Sec. III-A: supervision at
+        feature-map resolution), drawn uniformly or by their latest loss
         (``feature_sampling``); the cells are flat indices into the feature map.
-        ``pixels``: as many random positions in the rectangle of the valid cell centres,
-        with the bilinearly interpolated feature there (so no target mixes in an ignored
-        border cell), and no cells (None).
         """
         assert kf.features is not None
         k, fh, fw = kf.features.shape
         h, w = kf.hw
         flat, centres = self._cells((fh, fw), (h, w))
         dev = self.state.device
-        if self.cfg.feature_targets == "pixels":
-            from ffframework.frontends.sampling import sample_features
-
-            n = self.cfg.feature_rays_per_frame
-            lo, hi = centres.min(dim=0).values, centres.max(dim=0).values  # (2,) each
-            uv = lo + (hi - lo) * torch.rand((n, 2), generator=gen, device=dev)
-            # in float32: half-precision coordinates would round to a quarter pixel
-            return uv, sample_features(kf.features.float(), uv, (h, w)), None
         n = min(self.cfg.feature_rays_per_frame, flat.numel())
         if self.cfg.feature_sampling == "active" and kf.cell_loss is not None:
             probs = _cell_probabilities(kf.cell_loss[flat], self.cfg.uniform_fraction)
@@ -301,12 +288,12 @@ class Mapper:
 
     def _feature_batch(
         self, window: list[Keyframe], gen: torch.Generator
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None] | None:
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor] | None:
         """Feature rays: sparse cell centres, also where depth is invalid (no hint there).
 
         Returns:
-            ``(uv (n, 2), target (n, k), depth hint (n,), frame (n,), cell (n,) or None)``,
-            or None when no window frame has features.
+            ``(uv (n, 2), target (n, k), depth hint (n,), frame (n,), cell (n,))``, or None
+            when no window frame has features.
         """
         uv_l, t_l, hint_l, fid_l, cell_l = [], [], [], [], []
         for j, kf in enumerate(window):
@@ -320,12 +307,11 @@ class Mapper:
             t_l.append(target)
             hint_l.append(kf.depth[r, c])
             fid_l.append(torch.full((uvc.shape[0],), j, device=self.state.device, dtype=torch.long))
-            if cells is not None:
-                cell_l.append(cells)
+            cell_l.append(cells)
         if not uv_l:
             return None
-        cells_all = torch.cat(cell_l) if len(cell_l) == len(uv_l) else None
-        return torch.cat(uv_l), torch.cat(t_l), torch.cat(hint_l), torch.cat(fid_l), cells_all
+        cat = torch.cat
+        return cat(uv_l), cat(t_l), cat(hint_l), cat(fid_l), cat(cell_l)
 
     def _feature_terms(
         self, window: list[Keyframe], poses: Tensor, intr: Tensor, gen: torch.Generator
@@ -334,7 +320,7 @@ class Mapper:
 
         Returns:
             The loss terms, and ``(frame (n,), cell (n,), loss per ray (n,))`` for active
-            feature sampling (None when it is off or the rays are not cells).
+            feature sampling (None when it is off).
         """
         from ffframework.renderers import losses
 
@@ -352,7 +338,7 @@ class Mapper:
             )
         out = self._render(uv, intr[fid], poses[fid], hint, True, gen)
         terms = {"feature": cfg.feature_weight * losses.feature_loss(out.feature, target)}
-        if cfg.feature_sampling != "active" or cells is None:
+        if cfg.feature_sampling != "active":
             return terms, None
         with torch.no_grad():
             per_ray = (out.feature.detach() - target).pow(2).mean(dim=-1)

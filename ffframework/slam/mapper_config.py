@@ -10,10 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["FEATURE_SAMPLING", "FEATURE_TARGETS", "MapperConfig"]
+__all__ = ["FEATURE_SAMPLING", "MapperConfig"]
 
-#: Values of ``mapper.feature_targets``.
-FEATURE_TARGETS = ("cells", "pixels")
 #: Values of ``mapper.feature_sampling``.
 FEATURE_SAMPLING = ("uniform", "active")
 
@@ -31,14 +29,7 @@ class MapperConfig:
         feature_rays_per_frame: Feature-map cells supervised per window frame (at the
             cell centres, each target a cell's own feature: the paper's supervision at
             feature-map resolution).
-        feature_targets: Where the feature rays go: ``cells`` (random valid cell centres,
-            each target that cell's feature: the paper's supervision at feature-map
-            resolution) | ``pixels`` (random sub-pixel positions between the valid cell
-            centres, each target the feature map bilinearly interpolated there, the
-            per-pixel convention of the 2D baseline and ``voxel_fusion``: over the steps
-            every surface point of a keyframe is supervised, not the few hundred under
-            its cell centres).
-        feature_sampling: How the ``cells`` targets are drawn: ``uniform`` | ``active``
+        feature_sampling: How the feature cells are drawn: ``uniform`` | ``active``
             (iMAP's active sampling applied to the feature loss: each
             valid cell with a probability proportional to its latest feature loss, mixed
             with ``uniform_fraction`` drawn uniformly; cells not supervised yet weigh as
@@ -70,7 +61,6 @@ class MapperConfig:
     bootstrap_iterations: int = 100
     rays_per_frame: int = 200
     feature_rays_per_frame: int = 100
-    feature_targets: str = "cells"
     feature_sampling: str = "uniform"
     window: int = 5
     lr: float = 0.005
@@ -95,20 +85,10 @@ class MapperConfig:
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"mapper.{name} must be >= 0, got {getattr(self, name)}")
-        if self.feature_targets not in FEATURE_TARGETS:
-            raise ValueError(
-                f"mapper.feature_targets must be one of {FEATURE_TARGETS}, "
-                f"got {self.feature_targets!r}"
-            )
         if self.feature_sampling not in FEATURE_SAMPLING:
             raise ValueError(
                 f"mapper.feature_sampling must be one of {FEATURE_SAMPLING}, "
                 f"got {self.feature_sampling!r}"
-            )
-        if self.feature_sampling == "active" and self.feature_targets != "cells":
-            raise ValueError(
-                "mapper.feature_sampling=active draws feature cells by their loss: it needs "
-                f"mapper.feature_targets=cells, got {self.feature_targets!r}"
             )
         if self.window < 1:
             raise ValueError(f"mapper.window must be >= 1, got {self.window}")

@@ -177,7 +177,7 @@ def test_feature_channels_must_match():
         ({"window": 0}, "window"),
         ({"lr": 0}, "lr"),
         ({"grid": [8]}, "grid"),
-        ({"feature_targets": "voxels"}, "feature_targets"),
+        ({"feature_sampling": "loss"}, "feature_sampling"),
     ],
 )
 def test_bad_config(kw, msg):
@@ -185,18 +185,14 @@ def test_bad_config(kw, msg):
         MapperConfig(**kw)
 
 
-def _linear_feature_targets(targets: str, n: int):
-    """Feature targets of a map linear in the pixel coordinates, with a 1-cell ignored border.
-
-    Returns:
-        ``(uv, target, expected, u, v)``: the targets' pixels and features, the linear
-        function at those pixels, and the cell centres' ``u`` (W',) and ``v`` (H',).
-    """
-    st, _ = _setup(feature_rays_per_frame=n)
+def test_feature_targets_are_cell_centres_with_their_own_features():
+    # a feature map linear in the pixel coordinates: every target must equal the linear
+    # function at its pixel
+    st, _ = _setup(feature_rays_per_frame=20)
     mapper = Mapper(
         st,
         EveryNKeyframePolicy(n=2),
-        MapperConfig(feature_rays_per_frame=n, feature_targets=targets),
+        MapperConfig(feature_rays_per_frame=20),
         ignore_border=(1, 1),
     )
     fh, fw = 6, 8
@@ -208,37 +204,16 @@ def _linear_feature_targets(targets: str, n: int):
     coef = torch.randn(K, 3, generator=torch.Generator().manual_seed(TEST_SEED))
     fmap = coef[:, :1, None] * uu + coef[:, 1:2, None] * vv + coef[:, 2:, None]  # (K, fh, fw)
     kf = st.add_keyframe(frame, look_pose(0, 0, 0), fmap)
-    uv, target, _ = mapper._feature_targets(kf, torch.Generator().manual_seed(TEST_SEED))
-    assert uv.shape == (n, 2) and target.shape == (n, K)
+    uv, target, cells = mapper._feature_targets(kf, torch.Generator().manual_seed(TEST_SEED))
+    assert uv.shape == (20, 2) and target.shape == (20, K) and cells.shape == (20,)
     # inside the rectangle of the centres of the cells that are not in the ignored border
     lo, hi = torch.stack([u[1], v[1]]) - 1e-4, torch.stack([u[-2], v[-2]]) + 1e-4
     assert bool((uv >= lo).all()) and bool((uv <= hi).all())
     expected = uv[:, :1] * coef[:, 0] + uv[:, 1:] * coef[:, 1] + coef[:, 2]
-    return uv, target, expected, u, v
-
-
-def _on_centres(uv, u, v):
-    return torch.isclose(uv[:, :1], u).any(1) & torch.isclose(uv[:, 1:], v).any(1)
-
-
-def test_feature_targets_are_cell_centres_with_their_own_features():
-    uv, target, expected, u, v = _linear_feature_targets("cells", 20)
     # keyframes may store features in half precision: compare at its resolution
     torch.testing.assert_close(target, expected, rtol=2e-3, atol=1e-2)
-    assert bool(_on_centres(uv, u, v).all())
-
-
-def test_pixel_feature_targets_interpolate_between_the_valid_cell_centres():
-    uv, target, expected, u, v = _linear_feature_targets("pixels", 400)
-    # bilinear interpolation of a linear map is exact: every target is the function at its
-    # own pixel, also between the cell centres
-    torch.testing.assert_close(target, expected, rtol=2e-3, atol=1e-2)
-    assert not bool(_on_centres(uv, u, v).any())
-    # spread over the whole valid rectangle, not a few positions
-    assert uv.unique(dim=0).shape[0] == 400
-    span = torch.stack([u[-2] - u[1], v[-2] - v[1]])
-    assert bool((uv.min(0).values - torch.stack([u[1], v[1]]) < 0.05 * span).all())
-    assert bool((torch.stack([u[-2], v[-2]]) - uv.max(0).values < 0.05 * span).all())
+    # the targets sit on cell centres, and ``cells`` are those cells' flat indices
+    torch.testing.assert_close(uv, torch.stack([u[cells % fw], v[cells // fw]], dim=1))
 
 
 def test_final_pass_weighs_every_keyframe_the_same(monkeypatch):
@@ -337,15 +312,3 @@ def test_active_feature_sampling_records_the_loss_of_every_visited_cell():
     last = mapper.bootstrap(80)
     assert bool(torch.isfinite(kf.cell_loss).all())  # every cell visited by now
     assert last["feature"] < first["feature"]
-
-
-@pytest.mark.parametrize(
-    ("kw", "msg"),
-    [
-        ({"feature_sampling": "loss"}, "feature_sampling"),
-        ({"feature_sampling": "active", "feature_targets": "pixels"}, "feature_targets=cells"),
-    ],
-)
-def test_bad_feature_sampling(kw, msg):
-    with pytest.raises(ValueError, match=msg):
-        MapperConfig(**kw)
