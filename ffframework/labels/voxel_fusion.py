@@ -32,6 +32,7 @@ from torch import Tensor
 from ffframework.datasets.clicks import Click
 from ffframework.frontends.sampling import sample_features
 from ffframework.interfaces import FrontEnd, Intrinsics, check_shape
+from ffframework.open3d_bridge import cpu_voxel_block_grid, open3d_camera_matrix
 
 __all__ = ["VoxelFeatureFusion"]
 
@@ -69,9 +70,6 @@ class VoxelFeatureFusion:
         block_count: int = 20000,
         device: torch.device | str = "cpu",
     ) -> None:
-        import open3d as o3d
-        import open3d.core as o3c
-
         if not (voxel > 0 and trunc_voxels > 0 and surface > 0 and depth_max > 0):
             raise ValueError(
                 "voxel_fusion: voxel, trunc_voxels, surface and depth_max must be positive, got "
@@ -82,15 +80,7 @@ class VoxelFeatureFusion:
         self.intrinsics = intrinsics
         self.voxel, self.trunc_voxels = float(voxel), float(trunc_voxels)
         self.surface, self.depth_max = float(surface), float(depth_max)
-        self.grid = o3d.t.geometry.VoxelBlockGrid(
-            attr_names=("tsdf", "weight"),
-            attr_dtypes=(o3c.float32, o3c.float32),
-            attr_channels=((1), (1)),
-            voxel_size=self.voxel,
-            block_resolution=_BLOCK,
-            block_count=int(block_count),
-            device=o3c.Device("CPU:0"),
-        )
+        self.grid = cpu_voxel_block_grid({"tsdf": 1, "weight": 1}, self.voxel, block_count, _BLOCK)
         self.k = int(frontend.feature_dim)
         self._row_of: Tensor = torch.zeros(0, dtype=torch.long)  # buffer voxel -> row, -1 none
         self._feat = torch.zeros(0, self.k, dtype=torch.float16)
@@ -103,16 +93,6 @@ class VoxelFeatureFusion:
         self._dots: Tensor | None = None  # (rows, M) table features . normalised anchors
 
     # ------------------------------------------------------------------ integration
-
-    def _k(self, intr: Intrinsics):
-        import open3d.core as o3c
-
-        return o3c.Tensor(
-            np.array(
-                [[intr.fx, 0, intr.cx - 0.5], [0, intr.fy, intr.cy - 0.5], [0, 0, 1]],
-                dtype=np.float64,
-            )
-        )
 
     @torch.no_grad()
     def feature_map(self, rgb: Tensor) -> Tensor:
@@ -173,7 +153,7 @@ class VoxelFeatureFusion:
             return
         d_img = o3d.t.geometry.Image(o3c.Tensor(d_np))
         ext = np.linalg.inv(pose)
-        k_mat = self._k(intr)
+        k_mat = open3d_camera_matrix(intr)
         blocks = self.grid.compute_unique_block_coordinates(
             d_img, k_mat, o3c.Tensor(ext), 1.0, self.depth_max, self.trunc_voxels
         )
@@ -263,7 +243,7 @@ class VoxelFeatureFusion:
         blocks = hashmap.key_tensor()[hashmap.active_buf_indices()]
         res = self.grid.ray_cast(
             block_coords=blocks,
-            intrinsic=self._k(intr),
+            intrinsic=open3d_camera_matrix(intr),
             extrinsic=o3c.Tensor(np.linalg.inv(pose)),
             width=w,
             height=h,

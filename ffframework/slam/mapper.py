@@ -161,26 +161,20 @@ class Mapper:
             self._cell_cache[key] = (flat, centres[flat])
         return self._cell_cache[key]
 
-    def _feature_targets(self, kf: Keyframe, gen: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
-        """Pixels ``(n, 2)``, targets ``(n, k)`` and cells ``(n,)`` of one frame's feature rays.
+    def _feature_targets(self, kf: Keyframe, gen: torch.Generator) -> tuple[Tensor, Tensor]:
+        """Pixels ``(n, 2)`` and targets ``(n, k)`` of one frame's sparse feature supervision.
 
         Random valid cell centres with their own features (paper Sec. III-A: supervision at
-        feature-map resolution), drawn uniformly or by their latest loss
-        (``feature_sampling``); the cells are flat indices into the feature map.
+        feature-map resolution).
         """
         assert kf.features is not None
         k, fh, fw = kf.features.shape
         h, w = kf.hw
         flat, centres = self._cells((fh, fw), (h, w))
-        dev = self.state.device
         n = min(self.cfg.feature_rays_per_frame, flat.numel())
-        if self.cfg.feature_sampling == "active" and kf.cell_loss is not None:
-            probs = _cell_probabilities(kf.cell_loss[flat], self.cfg.uniform_fraction)
-            pick = torch.multinomial(probs, n, replacement=True, generator=gen)
-        else:
-            pick = torch.randint(flat.numel(), (n,), generator=gen, device=dev)
-        cells = flat[pick]
-        return centres[pick], kf.features.reshape(k, -1)[:, cells].T.float(), cells
+        dev = self.state.device
+        pick = torch.randint(flat.numel(), (n,), generator=gen, device=dev)
+        return centres[pick], kf.features.reshape(k, -1)[:, flat[pick]].T.float()
 
     # ------------------------------------------------------------------ one step
 
@@ -216,8 +210,7 @@ class Mapper:
         intr = torch.stack([kf.intrinsics.to_tensor(st.device) for kf in window])  # (W, 4)
 
         terms, depth_rays = self._depth_terms(window, poses, intr, gen)
-        feature_terms, feature_rays = self._feature_terms(window, poses, intr, gen)
-        terms.update(feature_terms)
+        terms.update(self._feature_terms(window, poses, intr, gen))
         terms.update(self._semantic_terms(gen))
         for hook in self.loss_hooks:
             terms.update(hook(self, window))
@@ -228,8 +221,6 @@ class Mapper:
             return stats
         if depth_rays is not None:
             self._update_statistics(window, *depth_rays)
-        if feature_rays is not None:
-            self._update_cell_loss(window, *feature_rays)
         self.last_stats = stats
         return stats
 
@@ -288,61 +279,49 @@ class Mapper:
 
     def _feature_batch(
         self, window: list[Keyframe], gen: torch.Generator
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor] | None:
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor] | None:
         """Feature rays: sparse cell centres, also where depth is invalid (no hint there).
 
         Returns:
-            ``(uv (n, 2), target (n, k), depth hint (n,), frame (n,), cell (n,))``, or None
-            when no window frame has features.
+            ``(uv (n, 2), target (n, k), depth hint (n,), frame (n,))``, or None when no
+            window frame has features.
         """
-        uv_l, t_l, hint_l, fid_l, cell_l = [], [], [], [], []
+        uv_l, t_l, hint_l, fid_l = [], [], [], []
         for j, kf in enumerate(window):
             if kf.features is None:
                 continue
             h, w = kf.hw
-            uvc, target, cells = self._feature_targets(kf, gen)
+            uvc, target = self._feature_targets(kf, gen)
             r = geometry.pixel_index(uvc[:, 1], h)
             c = geometry.pixel_index(uvc[:, 0], w)
             uv_l.append(uvc)
             t_l.append(target)
             hint_l.append(kf.depth[r, c])
             fid_l.append(torch.full((uvc.shape[0],), j, device=self.state.device, dtype=torch.long))
-            cell_l.append(cells)
         if not uv_l:
             return None
-        cat = torch.cat
-        return cat(uv_l), cat(t_l), cat(hint_l), cat(fid_l), cat(cell_l)
+        return torch.cat(uv_l), torch.cat(t_l), torch.cat(hint_l), torch.cat(fid_l)
 
     def _feature_terms(
         self, window: list[Keyframe], poses: Tensor, intr: Tensor, gen: torch.Generator
-    ) -> tuple[dict[str, Tensor], tuple[Tensor, Tensor, Tensor] | None]:
-        """The L2 feature loss (paper Sec. III-A) at the window's feature rays.
-
-        Returns:
-            The loss terms, and ``(frame (n,), cell (n,), loss per ray (n,))`` for active
-            feature sampling (None when it is off).
-        """
+    ) -> dict[str, Tensor]:
+        """The L2 feature loss (paper Sec. III-A) at the window's feature rays."""
         from ffframework.renderers import losses
 
         cfg, renderer = self.cfg, self.state.renderer
         if cfg.feature_weight <= 0 or cfg.feature_rays_per_frame <= 0 or renderer.feature_dim <= 0:
-            return {}, None
+            return {}
         batch = self._feature_batch(window, gen)
         if batch is None:
-            return {}, None
-        uv, target, hint, fid, cells = batch
+            return {}
+        uv, target, hint, fid = batch
         if target.shape[1] != renderer.feature_dim:
             raise ValueError(
                 f"mapper: keyframe features have {target.shape[1]} channels but the renderer "
                 f"decodes {renderer.feature_dim}"
             )
         out = self._render(uv, intr[fid], poses[fid], hint, True, gen)
-        terms = {"feature": cfg.feature_weight * losses.feature_loss(out.feature, target)}
-        if cfg.feature_sampling != "active":
-            return terms, None
-        with torch.no_grad():
-            per_ray = (out.feature.detach() - target).pow(2).mean(dim=-1)
-        return terms, (fid, cells, per_ray)
+        return {"feature": cfg.feature_weight * losses.feature_loss(out.feature, target)}
 
     def _semantic_terms(self, gen: torch.Generator) -> dict[str, Tensor]:
         """Cross-entropy at the clicked pixels of keyframes, cast with their optimised poses."""
@@ -429,19 +408,6 @@ class Mapper:
             finite = vals[torch.isfinite(vals)]
             if finite.numel():
                 kf.loss = float(finite.mean())
-
-    def _update_cell_loss(
-        self, window: list[Keyframe], fid: Tensor, cells: Tensor, per_ray: Tensor
-    ) -> None:
-        """Keep each supervised cell's latest feature loss on its keyframe."""
-        for j, kf in enumerate(window):
-            sel = fid == j
-            if kf.features is None or not bool(sel.any()):
-                continue
-            if kf.cell_loss is None:
-                n = int(kf.features.shape[1] * kf.features.shape[2])
-                kf.cell_loss = torch.full((n,), math.nan, device=per_ray.device)
-            kf.cell_loss[cells[sel]] = per_ray[sel].to(kf.cell_loss)
 
     def _restore(self) -> None:
         assert self._backup is not None and self.optimizer is not None
@@ -567,20 +533,3 @@ def _all_finite(tensors: list[Tensor]) -> bool:
     if not tensors:
         return True
     return bool(torch.isfinite(torch.stack([t.detach().sum() for t in tensors])).all())
-
-
-def _cell_probabilities(loss: Tensor, uniform_fraction: float) -> Tensor:
-    """Draw probabilities ``(n,)`` of cells with latest losses ``loss`` (NaN: not seen yet).
-
-    Proportional to the loss, mixed with ``uniform_fraction`` of a uniform draw; a cell
-    not supervised yet (or with a non-finite loss) weighs as much as the worst seen.
-    """
-    seen = torch.isfinite(loss)
-    worst = loss[seen].max() if bool(seen.any()) else loss.new_tensor(1.0)
-    weight = torch.where(seen, loss, worst).clamp_min(0)
-    total = weight.sum()
-    f = float(min(max(uniform_fraction, 0.0), 1.0))
-    uniform = torch.full_like(weight, 1.0 / weight.numel())
-    if not bool(total > 0):
-        return uniform
-    return (1 - f) * weight / total + f * uniform

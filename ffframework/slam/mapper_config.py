@@ -10,10 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["FEATURE_SAMPLING", "MapperConfig"]
-
-#: Values of ``mapper.feature_sampling``.
-FEATURE_SAMPLING = ("uniform", "active")
+__all__ = ["MapperConfig"]
 
 
 @dataclass
@@ -29,11 +26,6 @@ class MapperConfig:
         feature_rays_per_frame: Feature-map cells supervised per window frame (at the
             cell centres, each target a cell's own feature: the paper's supervision at
             feature-map resolution).
-        feature_sampling: How the feature cells are drawn: ``uniform`` | ``active``
-            (iMAP's active sampling applied to the feature loss: each
-            valid cell with a probability proportional to its latest feature loss, mixed
-            with ``uniform_fraction`` drawn uniformly; cells not supervised yet weigh as
-            much as the worst one, so every cell is visited).
         window: Frames per step: the current frame plus ``window - 1`` keyframes (iMAP:
             3 by loss + the newest + the current frame).
         lr: Adam learning rate of the network and renderer parameters; higher than
@@ -61,7 +53,6 @@ class MapperConfig:
     bootstrap_iterations: int = 100
     rays_per_frame: int = 200
     feature_rays_per_frame: int = 100
-    feature_sampling: str = "uniform"
     window: int = 5
     lr: float = 0.005
     pose_lr: float = 0.001
@@ -85,11 +76,6 @@ class MapperConfig:
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"mapper.{name} must be >= 0, got {getattr(self, name)}")
-        if self.feature_sampling not in FEATURE_SAMPLING:
-            raise ValueError(
-                f"mapper.feature_sampling must be one of {FEATURE_SAMPLING}, "
-                f"got {self.feature_sampling!r}"
-            )
         if self.window < 1:
             raise ValueError(f"mapper.window must be >= 1, got {self.window}")
         if self.rays_per_frame < 1:

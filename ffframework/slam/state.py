@@ -56,8 +56,6 @@ class Keyframe:
         loss: Latest mean mapping loss of this keyframe (drives loss-guided selection);
             ``inf`` until it has been in a window, so new keyframes are visited first.
         region_loss: ``(Gy * Gx,)`` latest mean loss per image region (active sampling), or None.
-        cell_loss: ``(H' * W',)`` latest feature loss per feature cell (active feature
-            sampling), NaN where a cell was not supervised yet; None until the first one.
     """
 
     id: int
@@ -72,7 +70,6 @@ class Keyframe:
     fixed: bool = False
     loss: float = math.inf
     region_loss: Tensor | None = None
-    cell_loss: Tensor | None = None
     _sampling_index: Any = field(default=None, repr=False)
 
     @classmethod
@@ -125,8 +122,6 @@ class Keyframe:
         n = self.rgb.numel() * self.rgb.element_size() + self.depth.numel() * 4
         if self.features is not None:
             n += self.features.numel() * self.features.element_size()
-        if self.cell_loss is not None:
-            n += self.cell_loss.numel() * self.cell_loss.element_size()
         if self._sampling_index is not None:
             n += sum(t.numel() * t.element_size() for t in self._sampling_index)
         return int(n)

@@ -50,6 +50,7 @@ from torch import Tensor
 
 from ffframework import geometry
 from ffframework.interfaces import Frame, Intrinsics, TrackResult
+from ffframework.open3d_bridge import open3d_camera_matrix
 from ffframework.trackers.base import FrozenMapTracker, TrackingState
 from ffframework.trackers.imap import ImapTracker
 
@@ -58,7 +59,6 @@ __all__ = [
     "HybridTracker",
     "downscale_rgbd",
     "warp_colour",
-    "open3d_intrinsics",
     "nearest_rigid",
 ]
 
@@ -71,20 +71,6 @@ MIN_OPACITY = 0.5
 
 #: Pyramid levels narrower than this many pixels are skipped.
 MIN_LEVEL_WIDTH = 40
-
-
-def open3d_intrinsics(intrinsics: Intrinsics) -> Any:
-    """The ``(3, 3)`` float64 ``open3d.core.Tensor`` camera matrix Open3D expects.
-
-    Open3D puts pixel centres at integer coordinates, ours at ``+0.5``
-    (``docs/architecture.md``), so its principal point is ours minus half a pixel.
-    """
-    import open3d as o3d
-
-    k = intrinsics.K
-    k[0, 2] -= 0.5
-    k[1, 2] -= 0.5
-    return o3d.core.Tensor(k)
 
 
 def downscale_rgbd(
@@ -552,7 +538,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
             result = odo.rgbd_odometry_multi_scale(
                 _open3d_rgbd(rgb, depth),
                 _open3d_rgbd(ref_rgb, ref_depth),
-                open3d_intrinsics(intr),
+                open3d_camera_matrix(intr),
                 o3d.core.Tensor(start.cpu().numpy()),
                 depth_scale=1.0,
                 depth_max=depth_max,

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from ffframework.mapfile.saved import SavedMap
+from ffframework.open3d_bridge import open3d_pinhole
 from ffframework.viz.mesh import (
     COLOUR_MODES,
     LabelledGeometry,
@@ -270,11 +271,9 @@ def _mesh_from_rendered_depth(
             depth_trunc=float(m.far),
             convert_rgb_to_intensity=False,
         )
-        # open3d counts the top-left pixel centre as 0, ffframework as 0.5
-        intr = o3d.camera.PinholeCameraIntrinsic(
-            small.width, small.height, small.fx, small.fy, small.cx - 0.5, small.cy - 0.5
+        volume.integrate(
+            rgbd, open3d_pinhole(small), np.linalg.inv(pose.numpy().astype(np.float64))
         )
-        volume.integrate(rgbd, intr, np.linalg.inv(pose.numpy().astype(np.float64)))
     tm = volume.extract_triangle_mesh()
     tm.compute_vertex_normals()
     verts = np.asarray(tm.vertices, dtype=np.float32)

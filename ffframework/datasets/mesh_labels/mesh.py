@@ -15,24 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ffframework.interfaces import Intrinsics
-
-
-def open3d_camera(intrinsics: Intrinsics):
-    """``intrinsics`` as open3d's pinhole camera (its principal point is in pixel-index units).
-
-    ffframework puts pixel ``(0, 0)``'s centre at ``(0.5, 0.5)`` (``interfaces``), open3d
-    at ``(0, 0)``: the principal point moves by half a pixel.
-    """
-    import open3d as o3d
-
-    return o3d.camera.PinholeCameraIntrinsic(
-        intrinsics.width,
-        intrinsics.height,
-        intrinsics.fx,
-        intrinsics.fy,
-        intrinsics.cx - 0.5,
-        intrinsics.cy - 0.5,
-    )
+from ffframework.open3d_bridge import cpu_voxel_block_grid, open3d_camera_matrix
 
 
 def fuse_tsdf(
@@ -75,17 +58,9 @@ def fuse_tsdf(
             f"{len(colours)}, {len(poses)}), at least one"
         )
     h, w = intrinsics.height, intrinsics.width
-    k_mat = o3c.Tensor(open3d_camera(intrinsics).intrinsic_matrix, o3c.float64)
+    k_mat = open3d_camera_matrix(intrinsics)
     # the tensor VoxelBlockGrid (open3d's legacy ScalableTSDFVolume extracts nothing in 0.20)
-    grid = o3d.t.geometry.VoxelBlockGrid(
-        attr_names=("tsdf", "weight", "color"),
-        attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
-        attr_channels=((1), (1), (3)),
-        voxel_size=float(voxel),
-        block_resolution=8,
-        block_count=int(block_count),
-        device=o3c.Device("CPU:0"),
-    )
+    grid = cpu_voxel_block_grid({"tsdf": 1, "weight": 1, "color": 3}, voxel, block_count)
     for k, (d, c, pose) in enumerate(zip(depths, colours, poses, strict=True)):
         if d.shape != (h, w) or c.shape[:2] != (h, w):
             raise ValueError(

@@ -20,7 +20,7 @@ PACKAGE = ROOT / "ffframework"
 #: Lowest first. ``""`` is the package root (``ffframework/__init__.py``: the version).
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("", "interfaces", "io"),
-    ("geometry", "plugins"),
+    ("geometry", "open3d_bridge", "plugins"),
     ("datasets", "frontends", "encoders", "renderers"),
     ("assembly", "scene", "trackers"),
     ("slam",),
@@ -145,7 +145,7 @@ def test_no_import_points_up_or_sideways() -> None:
 
 def test_architecture_doc_lists_every_package() -> None:
     text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
-    listed = set(re.findall(r"^\| `(?:ffframework/)?([a-z_]+)(?:/|\.py)?` \|", text, re.M))
+    listed = set(re.findall(r"^\| `(?:ffframework/)?([a-z0-9_]+)(?:/|\.py)?` \|", text, re.M))
     expected = set(LEVEL) - {""}
     assert expected <= listed, f"docs/architecture.md package map lacks {expected - listed}"
 

@@ -172,13 +172,7 @@ def test_feature_channels_must_match():
 
 
 @pytest.mark.parametrize(
-    ("kw", "msg"),
-    [
-        ({"window": 0}, "window"),
-        ({"lr": 0}, "lr"),
-        ({"grid": [8]}, "grid"),
-        ({"feature_sampling": "loss"}, "feature_sampling"),
-    ],
+    ("kw", "msg"), [({"window": 0}, "window"), ({"lr": 0}, "lr"), ({"grid": [8]}, "grid")]
 )
 def test_bad_config(kw, msg):
     with pytest.raises(ValueError, match=msg):
@@ -204,16 +198,17 @@ def test_feature_targets_are_cell_centres_with_their_own_features():
     coef = torch.randn(K, 3, generator=torch.Generator().manual_seed(TEST_SEED))
     fmap = coef[:, :1, None] * uu + coef[:, 1:2, None] * vv + coef[:, 2:, None]  # (K, fh, fw)
     kf = st.add_keyframe(frame, look_pose(0, 0, 0), fmap)
-    uv, target, cells = mapper._feature_targets(kf, torch.Generator().manual_seed(TEST_SEED))
-    assert uv.shape == (20, 2) and target.shape == (20, K) and cells.shape == (20,)
+    uv, target = mapper._feature_targets(kf, torch.Generator().manual_seed(TEST_SEED))
+    assert uv.shape == (20, 2) and target.shape == (20, K)
     # inside the rectangle of the centres of the cells that are not in the ignored border
     lo, hi = torch.stack([u[1], v[1]]) - 1e-4, torch.stack([u[-2], v[-2]]) + 1e-4
     assert bool((uv >= lo).all()) and bool((uv <= hi).all())
     expected = uv[:, :1] * coef[:, 0] + uv[:, 1:] * coef[:, 1] + coef[:, 2]
     # keyframes may store features in half precision: compare at its resolution
     torch.testing.assert_close(target, expected, rtol=2e-3, atol=1e-2)
-    # the targets sit on cell centres, and ``cells`` are those cells' flat indices
-    torch.testing.assert_close(uv, torch.stack([u[cells % fw], v[cells // fw]], dim=1))
+    on_centres = torch.isclose(uv[:, :1], u).any(1) & torch.isclose(uv[:, 1:], v).any(1)
+    # the targets sit on cell centres
+    assert bool(on_centres.all())
 
 
 def test_final_pass_weighs_every_keyframe_the_same(monkeypatch):
@@ -267,48 +262,3 @@ def test_final_share_scales_the_pass_with_the_online_steps():
     assert mapper.final_pass()["steps"] == 7
     with pytest.raises(ValueError, match="final_share"):
         MapperConfig(final_share=-0.1)
-
-
-def test_cell_probabilities_follow_the_loss_and_visit_unseen_cells():
-    from ffframework.slam.mapper import _cell_probabilities
-
-    loss = torch.tensor([1.0, 3.0, float("nan"), 0.0])
-    p = _cell_probabilities(loss, 0.2)
-    assert torch.isclose(p.sum(), torch.tensor(1.0))
-    # the unseen cell weighs as much as the worst seen one; a zero loss keeps the uniform share
-    torch.testing.assert_close(p, 0.8 * torch.tensor([1.0, 3.0, 3.0, 0.0]) / 7 + 0.2 / 4)
-    torch.testing.assert_close(_cell_probabilities(torch.zeros(4), 0.2), torch.full((4,), 0.25))
-    torch.testing.assert_close(
-        _cell_probabilities(torch.full((3,), float("nan")), 0.0), torch.full((3,), 1 / 3)
-    )
-
-
-def test_active_feature_sampling_draws_the_badly_fitted_cells_more_often():
-    st, mapper = _setup(feature_sampling="active")
-    kf = st.add_keyframe(room_frame(0, look_pose(0, 0, 0)), look_pose(0, 0, 0), _features())
-    gen = torch.Generator().manual_seed(TEST_SEED)
-
-    def draw():  # 40 steps' worth of one keyframe's cells
-        return torch.cat([mapper._feature_targets(kf, gen)[2] for _ in range(40)])
-
-    before = draw()  # no loss seen yet: uniform over the 48 cells
-    assert float((before == 17).float().mean()) < 0.06
-    kf.cell_loss = torch.ones(48)
-    kf.cell_loss[17] = 100.0
-    cells = draw()
-    share = float((cells == 17).float().mean())
-    # expected 0.8 * 100 / 147 + 0.2 / 48 = 0.55
-    assert 0.45 < share < 0.65, share
-    assert cells.unique().numel() > 40  # the uniform share still reaches the others
-
-
-def test_active_feature_sampling_records_the_loss_of_every_visited_cell():
-    st, mapper = _setup(feature_sampling="active")
-    kf = st.add_keyframe(room_frame(0, look_pose(0, 0, 0)), look_pose(0, 0, 0), _features())
-    first = mapper.bootstrap(5)
-    assert kf.cell_loss is not None and kf.cell_loss.shape == (48,)
-    seen = torch.isfinite(kf.cell_loss)
-    assert 0 < int(seen.sum()) <= 5 * 32 and bool((kf.cell_loss[seen] >= 0).all())
-    last = mapper.bootstrap(80)
-    assert bool(torch.isfinite(kf.cell_loss).all())  # every cell visited by now
-    assert last["feature"] < first["feature"]
