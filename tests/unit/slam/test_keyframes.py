@@ -81,7 +81,7 @@ def test_select_always_takes_the_newest_and_prefers_high_loss():
     for kf in kfs:
         kf.loss = 0.01
     kfs[2].loss = 10.0
-    pol = ImapKeyframePolicy()
+    pol = ImapKeyframePolicy(selection="loss")
     counts = torch.zeros(6)
     for _ in range(200):
         ids = pol.select(st, 2)
@@ -92,6 +92,20 @@ def test_select_always_takes_the_newest_and_prefers_high_loss():
     assert everything[0] == 5 and sorted(everything) == list(range(6))
     assert ImapKeyframePolicy(selection="recent").select(st, 3) == [5, 3, 4]
     assert pol.select(_state(0), 3) == []
+
+
+def test_the_default_imap_window_draws_every_keyframe_alike():
+    st = _state(6)
+    for kf, loss in zip(st.keyframe_list(), [0.01, 0.01, 10.0, 0.01, math.inf, 0.01], strict=True):
+        kf.loss = loss
+    pol = ImapKeyframePolicy()
+    counts = torch.zeros(6)
+    for _ in range(500):
+        ids = pol.select(st, 3)
+        assert ids[0] == 5 and len(set(ids)) == 3
+        counts[ids[1:]] += 1
+    # 2 of the 5 older keyframes per draw: 200 each expected, whatever their losses
+    assert bool((counts[:5] > 150).all()) and bool((counts[:5] < 250).all()), counts
 
 
 def test_unvisited_keyframes_are_chosen_first():
