@@ -10,11 +10,10 @@ yet. ``max_interval`` (our addition; 0 = the paper's rule alone) also adds a fra
 when that many frames passed without a keyframe: a CPU-sized map extrapolates
 smoothly (a table plane explains most of a new view to within 10%), so on the
 default 80-frame orbit the rule alone kept a single keyframe and mapping never
-revisited the views it had passed. ``every_n`` adds one every ``n`` frames. The
-mapping window holds the newest keyframe always and others drawn without
-replacement (``selection``): uniformly (``imap``'s default), or by iMAP's
-loss-guided keyframe sampling, with probability proportional to their latest mapping
-loss (``every_n``'s default).
+revisited the views it had passed. ``every_n`` adds one every ``n`` frames. Both
+choose the mapping window by iMAP's loss-guided keyframe sampling: the newest
+keyframe always, the others drawn without replacement with probability proportional
+to their latest mapping loss.
 """
 
 from __future__ import annotations

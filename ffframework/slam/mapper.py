@@ -17,11 +17,10 @@ se(3) increments of the window's keyframe poses (the first keyframe is fixed) on
 * the photometric L1 loss when the scene has a colour head (iLabel-style baselines),
 
 over a window of the current frame plus keyframes chosen by the keyframe policy
-(``select``: uniformly by default, or by iMAP's loss-guided keyframe sampling). A
-*round* is ``iterations`` steps, the unit ``mapping_hz`` counts. A step whose loss or
-gradients are not finite is skipped (nothing is written); parameters that become
-non-finite after a step are restored from the last good copy, so a bad frame never
-corrupts the map.
+(iMAP's loss-guided keyframe sampling). A *round* is ``iterations`` steps, the unit
+``mapping_hz`` counts. A step whose loss or gradients are not finite is skipped
+(nothing is written); parameters that become non-finite after a step are restored
+from the last good copy, so a bad frame never corrupts the map.
 """
 
 from __future__ import annotations

@@ -25,10 +25,8 @@ class ImapKeyframeConfig:
         max_keyframes: Cap on the number of keyframes (the lowest-loss one, never the
             first or the newest, is evicted beyond it).
         max_memory_mb: Cap on the memory the keyframes' images and feature maps take.
-        selection: How the mapping window's other keyframes are chosen: ``uniform``
-            (every keyframe alike: on both labelled real benchmarks the fused labels
-            gained a little over iMAP's rule, docs/results.md), ``loss`` (iMAP's
-            loss-guided sampling) or ``recent``.
+        selection: How the mapping window is chosen: ``loss`` (iMAP loss-guided),
+            ``uniform`` or ``recent``.
         max_interval: Also add a frame this many frames after the newest keyframe (0 =
             the paper's rule alone). Our addition: on the default 80-frame orbit the
             rule alone kept one keyframe, as the small map extrapolated the table well.
@@ -41,7 +39,7 @@ class ImapKeyframeConfig:
     min_interval: int = 1
     max_keyframes: int = 100
     max_memory_mb: float = 1024.0
-    selection: str = "uniform"
+    selection: str = "loss"
     max_interval: int = 8
 
 

@@ -94,11 +94,11 @@ def test_select_always_takes_the_newest_and_prefers_high_loss():
     assert pol.select(_state(0), 3) == []
 
 
-def test_the_default_imap_window_draws_every_keyframe_alike():
+def test_the_uniform_window_draws_every_keyframe_alike():
     st = _state(6)
     for kf, loss in zip(st.keyframe_list(), [0.01, 0.01, 10.0, 0.01, math.inf, 0.01], strict=True):
         kf.loss = loss
-    pol = ImapKeyframePolicy()
+    pol = ImapKeyframePolicy(selection="uniform")
     counts = torch.zeros(6)
     for _ in range(500):
         ids = pol.select(st, 3)
