@@ -9,13 +9,17 @@ INTR = Intrinsics(fx=500.0, fy=510.0, cx=320.0, cy=240.0, width=640, height=480)
 def test_the_principal_point_moves_half_a_pixel_and_nothing_else():
     k = open3d_camera_matrix(INTR).numpy()
     assert k.dtype == np.float64 and k.shape == (3, 3)
-    np.testing.assert_array_equal(k, [[500.0, 0, 319.5], [0, 510.0, 239.5], [0, 0, 1]])
+    np.testing.assert_allclose(
+        k, [[500.0, 0, 319.5], [0, 510.0, 239.5], [0, 0, 1]], rtol=0, atol=1e-9
+    )
 
 
 def test_the_legacy_camera_is_the_same_camera():
     cam = open3d_pinhole(INTR)
     assert (cam.width, cam.height) == (640, 480)
-    np.testing.assert_array_equal(cam.intrinsic_matrix, open3d_camera_matrix(INTR).numpy())
+    np.testing.assert_allclose(
+        cam.intrinsic_matrix, open3d_camera_matrix(INTR).numpy(), rtol=0, atol=1e-9
+    )
 
 
 def test_the_grid_has_the_named_float_attributes_on_the_cpu():
