@@ -263,3 +263,27 @@ def pose_difference(a: Tensor, b: Tensor) -> tuple[float, float]:
     """
     rel = invert_pose(a.to(torch.float64)) @ b.to(torch.float64)
     return float(rel[:3, 3].norm()), rotation_angle(rel[:3, :3])
+
+
+#: Metres of :func:`pose_distance` per radian of rotation.
+METRES_PER_RADIAN = 0.3
+
+
+def pose_distances(a: Tensor, poses: Tensor) -> Tensor:
+    """:func:`pose_distance` from one ``(4, 4)`` pose ``a`` to each of ``(N, 4, 4)`` ``poses``.
+
+    Returns:
+        ``(N,)`` float64 distances (metres plus :data:`METRES_PER_RADIAN` per radian).
+    """
+    rel = invert_pose(a.to(torch.float64)) @ poses.to(torch.float64)
+    cos = ((rel[..., :3, :3].diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1.0, 1.0)
+    return rel[..., :3, 3].norm(dim=-1) + METRES_PER_RADIAN * torch.acos(cos)
+
+
+def pose_distance(a: Tensor, b: Tensor) -> float:
+    """Translation (m) plus :data:`METRES_PER_RADIAN` per radian of rotation between poses.
+
+    One number to rank ``(4, 4)`` camera poses by how far apart their views are: a
+    30 cm step and a turn of one radian count alike.
+    """
+    return float(pose_distances(a, b[None])[0])

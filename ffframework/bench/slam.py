@@ -294,6 +294,8 @@ def _case_record(
         "keyframes": m["keyframes"],
         "tracking_failures": m["tracking_failures"],
         "ate_rmse_cm": 100 * m["ate_rmse_m"] if "ate_rmse_m" in m else None,
+        # the aligned position error over the run, mean per tenth: drift rises
+        "ate_curve_cm": [round(100 * x, 2) for x in m["ate"]["curve"]] if "ate" in m else None,
         "tracking_hz": m["tracking_hz"],
         "mapping_hz": m["mapping_hz"],
         "mapping_rounds": m.get("mapping_rounds"),
@@ -360,16 +362,9 @@ def per_frame_curve(seconds: Sequence[float], parts: int = 10) -> list[float]:
     A flat curve is a run at constant cost; a rising one grows with the map or keyframes.
     Fewer frames than ``parts`` give one value per frame.
     """
-    n = len(seconds)
-    if n == 0:
-        return []
-    parts = min(int(parts), n)
-    bounds = [round(i * n / parts) for i in range(parts + 1)]
-    return [
-        round(1000 * sum(seconds[a:b]) / (b - a), 1)
-        for a, b in zip(bounds, bounds[1:], strict=False)
-        if b > a
-    ]
+    from ffframework.slam.metrics import part_means
+
+    return [round(1000 * x, 1) for x in part_means(seconds, parts)]
 
 
 def _mean(xs: Sequence[float]) -> float:

@@ -24,7 +24,27 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["ate", "write_tum", "read_tum", "write_lost", "read_lost"]
+__all__ = ["ate", "part_means", "write_tum", "read_tum", "write_lost", "read_lost"]
+
+#: Consecutive parts of a run that :func:`ate`'s ``curve`` averages over.
+CURVE_PARTS = 10
+
+
+def part_means(values: Sequence[float], parts: int = CURVE_PARTS) -> list[float]:
+    """Mean of each of ``parts`` consecutive, (nearly) equal parts of ``values``.
+
+    The course of a per-frame quantity over a run in a few numbers: a flat curve is
+    constant, a rising one grows with the run (cost, drift). Fewer values than
+    ``parts`` give one mean per value; none give an empty list.
+    """
+    n = len(values)
+    if n == 0:
+        return []
+    parts = min(int(parts), n)
+    bounds = [round(i * n / parts) for i in range(parts + 1)]
+    return [
+        float(sum(values[a:b]) / (b - a)) for a, b in zip(bounds, bounds[1:], strict=False) if b > a
+    ]
 
 
 def _as_se3_list(poses: torch.Tensor | np.ndarray) -> list[np.ndarray]:
@@ -54,8 +74,10 @@ def ate(est: torch.Tensor | np.ndarray, ref: torch.Tensor | np.ndarray) -> dict[
         ref: ``(N, 4, 4)`` reference poses of the same frames (non-finite = missing).
 
     Returns:
-        ``{"rmse", "mean", "median", "max", "n", "aligned"}`` (metres), or ``{"n": 0}``
-        when no frame has a reference pose.
+        ``{"rmse", "mean", "median", "max", "n", "aligned", "curve"}`` (metres;
+        ``curve``: the mean error in each tenth of the compared frames, in frame
+        order, :func:`part_means`: drift shows as a rising curve), or ``{"n": 0}`` when
+        no frame has a reference pose.
     """
     from evo.core import metrics
     from evo.core.geometry import GeometryException
@@ -87,6 +109,7 @@ def ate(est: torch.Tensor | np.ndarray, ref: torch.Tensor | np.ndarray) -> dict[
         "max": float(s["max"]),
         "n": int(ok.sum()),
         "aligned": aligned,
+        "curve": part_means([float(e) for e in ape.error]),
     }
 
 

@@ -22,7 +22,7 @@ from ffframework import geometry
 from ffframework.interfaces import Frame, TrackResult
 from ffframework.slam.state import Keyframe, SlamState
 
-__all__ = ["PriorView", "pose_distance", "relocalisation_priors", "relocalise"]
+__all__ = ["PriorView", "relocalisation_priors", "relocalise"]
 
 #: ``(frame, time, (4, 4) pose)`` a tracker starts from.
 Prior = tuple[int, float, Tensor]
@@ -66,12 +66,6 @@ class PriorView:
         return own if own is not None else self._state.latest_keyframe()
 
 
-def pose_distance(a: Tensor, b: Tensor) -> float:
-    """Translation (m) plus 0.3 m per radian of rotation between two ``(4, 4)`` poses."""
-    translation, angle = geometry.pose_difference(a, b)
-    return translation + 0.3 * angle
-
-
 def relocalisation_priors(state: SlamState, n_keyframes: int) -> list[Prior]:
     """Poses to track from while lost: the last good pose, then the nearest keyframes.
 
@@ -86,11 +80,14 @@ def relocalisation_priors(state: SlamState, n_keyframes: int) -> list[Prior]:
     recent = state.recent_good_poses(1)
     if not recent:
         return []
-    anchor = recent[-1][2]
-    kfs = [kf for kf in state.keyframe_list() if kf.frame_index != recent[-1][0]]
-    kfs.sort(key=lambda kf: pose_distance(anchor, kf.pose().cpu()))
-    picked = kfs if n_keyframes < 0 else kfs[:n_keyframes]
-    return [*recent, *((kf.frame_index, kf.timestamp, kf.pose().cpu()) for kf in picked)]
+    kfs, poses = state.keyframe_poses()
+    poses = poses.cpu()
+    dist = geometry.pose_distances(recent[-1][2], poses).tolist()
+    order = sorted(
+        (i for i, kf in enumerate(kfs) if kf.frame_index != recent[-1][0]), key=dist.__getitem__
+    )
+    picked = order if n_keyframes < 0 else order[:n_keyframes]
+    return [*recent, *((kfs[i].frame_index, kfs[i].timestamp, poses[i]) for i in picked)]
 
 
 def relocalise(

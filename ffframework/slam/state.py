@@ -348,6 +348,20 @@ class SlamState:
         with self.lock:
             return [self.keyframes[k] for k in sorted(self.keyframes)]
 
+    def keyframe_poses(self) -> tuple[list[Keyframe], Tensor]:
+        """Keyframes in id order and their current poses, ``(N, 4, 4)`` (one batched call).
+
+        The same poses as ``[kf.pose() for kf in keyframes]`` at a fraction of the cost
+        of a call per keyframe (trackers rank every keyframe on every frame).
+        """
+        with self.lock, torch.no_grad():
+            kfs = [self.keyframes[k] for k in sorted(self.keyframes)]
+            if not kfs:
+                return [], torch.zeros(0, 4, 4)
+            base = torch.stack([kf.base_pose for kf in kfs])
+            delta = torch.stack([kf.delta.detach() for kf in kfs])
+            return kfs, base @ geometry.se3_exp(delta)
+
     def keyframe_of_frame(self, frame_index: int) -> Keyframe | None:
         """The keyframe made of dataset frame ``frame_index``, or None."""
         with self.lock:

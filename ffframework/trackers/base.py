@@ -81,7 +81,11 @@ class TrackingState(Protocol):
         ...
 
     def latest_keyframe(self) -> ReferenceKeyframe | None:
-        """The keyframe a frame-to-keyframe tracker compares with."""
+        """The keyframe a frame-to-keyframe tracker compares with by default (the newest)."""
+        ...
+
+    def keyframe_poses(self) -> tuple[list[ReferenceKeyframe], Tensor]:
+        """Every keyframe, oldest first, and their ``(N, 4, 4)`` poses (to pick a reference)."""
         ...
 
     def generator(self, name: str, device: torch.device | str | None = None) -> torch.Generator:

@@ -12,9 +12,12 @@ pyramid, by default followed by a depth-only (point-to-plane) solve from its pos
 (``method``/``refine``: the intensity term drags poses off on motion-blurred footage,
 ``docs/benchmarks.md``, "Odometry residuals"):
 
-* ``reference=keyframe`` (the default): the current frame against the newest
-  keyframe (its sensor depth and colour at its mapper-optimised pose), started from
-  the constant-velocity prediction;
+* ``reference=keyframe`` (the default): the current frame against a keyframe (its
+  sensor depth and colour at its mapper-optimised pose), started from the
+  constant-velocity prediction: the newest keyframe (``keyframe=newest``, the default),
+  or the keyframe whose pose is nearest the prediction (``keyframe=nearest``: a camera
+  that returns to a place it saw is tracked against the keyframes made there, with
+  their poses of then, rather than against the newest one and the drift since);
 * ``reference=model`` (frame-to-model): the current frame against a view of the
   neural map rendered at the constant-velocity prediction (depth through the
   frozen map snapshot; colour from the scene's colour head when it has one, else
@@ -51,7 +54,7 @@ from torch import Tensor
 from ffframework import geometry
 from ffframework.interfaces import Frame, Intrinsics, TrackResult
 from ffframework.open3d_bridge import open3d_camera_matrix
-from ffframework.trackers.base import FrozenMapTracker, TrackingState
+from ffframework.trackers.base import FrozenMapTracker, ReferenceKeyframe, TrackingState
 from ffframework.trackers.imap import ImapTracker
 
 __all__ = [
@@ -63,6 +66,8 @@ __all__ = [
 ]
 
 REFERENCES = ("model", "keyframe")
+#: ``tracker.keyframe``: which keyframe ``reference=keyframe`` tracks against.
+KEYFRAME_CHOICES = ("newest", "nearest")
 #: ``tracker.method`` -> the name of Open3D's ``t.pipelines.odometry.Method`` member.
 METHODS = {"hybrid": "Hybrid", "point_to_plane": "PointToPlane", "intensity": "Intensity"}
 
@@ -232,7 +237,11 @@ class RgbdOdometryTracker(FrozenMapTracker):
 
     Args:
         reference: ``model`` (a rendered view of the map at the prediction) or
-            ``keyframe`` (the newest keyframe).
+            ``keyframe`` (a keyframe's images, chosen by ``keyframe``).
+        keyframe: ``newest`` or ``nearest`` (the keyframe whose mapper-optimised pose is
+            nearest the prediction, :func:`ffframework.geometry.pose_distance`; the newest
+            among equally near ones). With ``reference=model`` it chooses the keyframe
+            whose colour is warped into the rendered view.
         pyramid_iterations: Gauss-Newton iterations per pyramid level, coarsest level
             first (Open3D's order); the number of entries is the number of levels. Levels
             narrower than :data:`MIN_LEVEL_WIDTH` pixels are left out (coarsest first):
@@ -276,6 +285,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
     def __init__(
         self,
         reference: str = "keyframe",
+        keyframe: str = "newest",
         pyramid_iterations: Sequence[int] = (10, 5, 3),
         width: int = 160,
         depth_max: float | None = None,
@@ -301,6 +311,10 @@ class RgbdOdometryTracker(FrozenMapTracker):
         name = "rgbd_odometry tracker"
         if reference not in REFERENCES:
             raise ValueError(f"{name}: reference must be one of {REFERENCES}, got {reference!r}")
+        if keyframe not in KEYFRAME_CHOICES:
+            raise ValueError(
+                f"{name}: keyframe must be one of {KEYFRAME_CHOICES}, got {keyframe!r}"
+            )
         for key, val in (("method", method), ("refine", refine)):
             if val not in METHODS and not (key == "refine" and val is None):
                 raise ValueError(f"{name}: {key} must be one of {tuple(METHODS)}, got {val!r}")
@@ -330,6 +344,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
                 f"{name}: coarse_depth_diff must be >= 0 (0 = off), got {coarse_depth_diff}"
             )
         self.reference = reference
+        self.keyframe = keyframe
         self.pyramid_iterations = iters
         self.width = int(width)
         self.depth_max = None if depth_max is None else float(depth_max)
@@ -377,6 +392,23 @@ class RgbdOdometryTracker(FrozenMapTracker):
         # a slanted surface spans more depth in a bigger cell: the edge test scales with it
         return downscale_rgbd(rgb, depth, intr, factor, self.depth_diff * factor)
 
+    def reference_keyframe(self, state: TrackingState, pose: Tensor) -> ReferenceKeyframe | None:
+        """The keyframe to compare a frame predicted at ``(4, 4)`` ``pose`` with (None: none).
+
+        ``keyframe=newest``: ``state.latest_keyframe()``. ``keyframe=nearest``: the
+        keyframe of least :func:`~ffframework.geometry.pose_distance` to ``pose``, the
+        newest of equally near ones (while the system relocalises from a keyframe's
+        pose, the prediction is that pose, so that keyframe is the reference).
+        """
+        if self.keyframe == "newest":
+            return state.latest_keyframe()
+        kfs, poses = state.keyframe_poses()
+        if not kfs:
+            return None
+        dist = geometry.pose_distances(pose.detach().to(poses.device), poses)
+        # argmin takes the first of equal minima: searched newest first
+        return kfs[len(kfs) - 1 - int(torch.argmin(dist.flip(0)))]
+
     def _model_view(
         self, state: TrackingState, pose: Tensor, intr: Intrinsics, hint: Tensor
     ) -> tuple[Tensor, Tensor] | str:
@@ -406,7 +438,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         if "colour" in out:
             rgb = out["colour"].clamp(0, 1)
         else:
-            kf = state.latest_keyframe()
+            kf = self.reference_keyframe(state, pose)
             if kf is None:
                 return "no keyframe to take the colour of the rendered view from"
             kf_rgb, kf_depth, kf_intr = self._reduce(
@@ -445,7 +477,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
                 return fail(view)
             ref_rgb, ref_depth = view
         else:
-            kf = state.latest_keyframe()
+            kf = self.reference_keyframe(state, init)
             if kf is None:
                 return fail("no keyframe to track against")
             ref_pose = kf.pose().to(dev, torch.float32)

@@ -104,10 +104,13 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
     view are :class:`FrozenMapTrackerConfig`'s.
 
     Attributes:
-        reference: ``keyframe`` (the newest keyframe's images at its mapper-optimised
-            pose) or ``model`` (frame-to-model: a view of the neural map rendered at the
+        reference: ``keyframe`` (a keyframe's images at its mapper-optimised pose, chosen
+            by ``keyframe``) or ``model`` (frame-to-model: a view of the neural map rendered at the
             constant-velocity prediction; every pixel of that view is a forward pass of
             the MLP, seconds per frame on a CPU, ``docs/benchmarks.md``).
+        keyframe: Which keyframe: ``newest`` or ``nearest`` (the one whose pose is nearest
+            the prediction: translation plus 0.3 m per radian; a camera back in a place it
+            saw is tracked against the keyframes made there rather than the newest one).
         pyramid_iterations: Gauss-Newton iterations per pyramid level of Open3D's
             multi-scale odometry, coarsest level first; the length is the number of levels
             (levels narrower than 40 pixels are skipped).
@@ -136,6 +139,7 @@ class RgbdOdometryTrackerConfig(FrozenMapTrackerConfig):
 
     _target_: str = "ffframework.trackers.odometry.RgbdOdometryTracker"
     reference: str = "keyframe"
+    keyframe: str = "newest"
     pyramid_iterations: list[int] = field(default_factory=lambda: [10, 5, 3])
     width: int = 160
     depth_max: float | None = None

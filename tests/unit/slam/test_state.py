@@ -31,6 +31,13 @@ def test_keyframe_pose_is_base_times_increment_and_first_is_fixed():
     assert kf1.rgb.dtype == torch.uint8 and kf1.nbytes > 0
     assert [k.id for k in st.keyframe_list()] == [0, 1]
     assert st.keyframe_of_frame(1) is kf1 and st.latest_keyframe() is kf1
+    with torch.no_grad():
+        kf1.delta[3:] = torch.tensor([0.1, -0.2, 0.05])  # a rotation increment, not folded
+    kfs, poses = st.keyframe_poses()  # one batched call: the same poses as pose() each
+    assert kfs == [kf0, kf1] and poses.shape == (2, 4, 4)
+    for kf, pose in zip(kfs, poses, strict=True):
+        assert torch.allclose(pose, kf.pose(), atol=1e-6)
+    assert _state().keyframe_poses()[1].shape == (0, 4, 4)
 
 
 def test_trajectory_reports_optimised_keyframe_poses():

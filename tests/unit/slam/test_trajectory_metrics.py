@@ -5,7 +5,7 @@ import pytest
 import torch
 from room_scene import look_pose
 
-from ffframework.slam.metrics import ate, read_tum, write_tum
+from ffframework.slam.metrics import ate, part_means, read_tum, write_tum
 
 
 def _traj(n=20):
@@ -37,6 +37,29 @@ def test_ate_of_known_offsets():
     offs[::2, 0], offs[1::2, 0] = 0.01, -0.01  # zero-mean: alignment cannot remove it
     est[:, :3, 3] += offs
     assert ate(est, gt)["rmse"] == pytest.approx(0.01, rel=0.05)
+
+
+def test_the_error_curve_rises_with_drift():
+    # 40 poses, the estimate drifting 4 mm per frame along x from frame 20 on: the
+    # alignment spreads some of it over the early frames, but the last tenth holds the
+    # largest error (measured: 4.8 cm against 1.4-1.9 cm in the first six tenths)
+    gt = _traj(40)
+    est = gt.clone()
+    est[20:, 0, 3] += 0.004 * torch.arange(20)
+    res = ate(est, gt)
+    curve = res["curve"]
+    assert len(curve) == 10 and all(c >= 0 for c in curve)
+    assert curve[-1] == max(curve) and curve[-1] > 2 * max(curve[:6])
+    rms_of_parts = math.sqrt(sum(c * c for c in curve) / 10)
+    assert rms_of_parts <= res["rmse"] + 1e-9  # part means of errors: below their RMS
+    assert ate(gt, gt)["curve"] == pytest.approx([0.0] * 10, abs=1e-6)
+
+
+def test_part_means_of_a_run():
+    assert part_means([1.0] * 5 + [3.0] * 5, parts=2) == [1.0, 3.0]
+    assert part_means([2.0, 4.0], parts=10) == [2.0, 4.0]
+    assert part_means([1.0, 2.0, 3.0], parts=2) == pytest.approx([1.5, 3.0])  # 3 into 2 + 1
+    assert part_means([]) == []
 
 
 def test_missing_reference_poses_are_skipped():

@@ -374,6 +374,7 @@ def test_nearest_rigid_projects_onto_rotations():
         ({"coarse_depth_diff": -0.1}, "coarse_depth_diff"),
         ({"method": "icp"}, "method"),
         ({"refine": "icp"}, "refine"),
+        ({"keyframe": "oldest"}, "keyframe"),
     ],
 )
 def test_bad_settings(kw, msg):
@@ -440,6 +441,32 @@ def test_relocalising_from_a_keyframe_tracks_against_that_keyframe(office):
     res = relocalise(tracker, st, office[1], [prior0])
     assert not res.diverged, res.message
     assert _point_error(office[1], res.pose) < _point_error(office[1], office[0].pose_gt)
+
+
+def test_nearest_keyframe_is_the_one_made_where_the_camera_is(office):
+    # keyframes of frames 0 and 9, the last good pose frame 0's: the newest keyframe
+    # (9) is the reference by default, keyframe 0 (at the prediction) with keyframe=nearest
+    st = _state(office)
+    f9 = office[9]
+    st.add_keyframe(f9, f9.pose_gt.to(torch.float32), None)
+    kf0, kf9 = st.keyframe_of_frame(0), st.keyframe_of_frame(9)
+    near, newest = _odometry(keyframe="nearest"), _odometry()
+    assert near.reference_keyframe(st, kf0.pose()) is kf0
+    assert near.reference_keyframe(st, kf9.pose()) is kf9
+    assert newest.reference_keyframe(st, kf0.pose()) is kf9
+    # equally near: the newest of them
+    st.add_keyframe(office[5], kf0.pose(), None)
+    assert near.reference_keyframe(st, kf0.pose()) is st.keyframe_of_frame(5)
+    st.remove_keyframe(st.keyframe_of_frame(5).id)
+
+    res = near.track(office[1], st)
+    assert not res.diverged, res.message
+    want = near._reduce(kf0.rgb, kf0.depth, kf0.intrinsics, near.factor(kf0.hw[1]))[1]
+    assert torch.equal(near.last_reference["depth"], want)
+    assert _point_error(office[1], res.pose) < _point_error(office[1], office[0].pose_gt)
+    newest.track(office[1], st)
+    want9 = newest._reduce(kf9.rgb, kf9.depth, kf9.intrinsics, newest.factor(kf9.hw[1]))[1]
+    assert torch.equal(newest.last_reference["depth"], want9)
 
 
 def _state_predicting_off(office, dx: float):
