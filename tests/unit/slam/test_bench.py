@@ -126,4 +126,5 @@ def test_a_generated_orbit_is_a_sequence_of_its_own(tmp_path):
     assert rec["sequence"] == "synthetic-orbit" and rec["frames"] == 4
     assert rec["ate_rmse_cm"] is not None and rec["ate_rmse_cm"] >= 0
     assert len(rec["frame_ms_curve"]) == 4
+    assert len(rec["ate_curve_cm"]) == 4 and min(rec["ate_curve_cm"]) >= 0  # one per frame
     assert rec["final_s"] > 0  # the final pass ran, after the clocks of the frames
