@@ -249,10 +249,15 @@ def generate_rays(
     return Rays(origins, dirs_w, pixels, frame_ids)
 
 
+def rotation_angles(rotations: Tensor) -> Tensor:
+    """Angles in radians of ``(..., 3, 3)`` rotation matrices (trace formula), ``(...)``."""
+    cos = ((rotations.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1.0, 1.0)
+    return torch.acos(cos)
+
+
 def rotation_angle(rotation: Tensor) -> float:
     """Angle in radians of the ``(3, 3)`` rotation matrix ``rotation`` (trace formula)."""
-    cos = ((rotation.diagonal().sum() - 1) / 2).clamp(-1.0, 1.0)
-    return float(torch.acos(cos))
+    return float(rotation_angles(rotation))
 
 
 def pose_difference(a: Tensor, b: Tensor) -> tuple[float, float]:
@@ -265,25 +270,23 @@ def pose_difference(a: Tensor, b: Tensor) -> tuple[float, float]:
     return float(rel[:3, 3].norm()), rotation_angle(rel[:3, :3])
 
 
-#: Metres of :func:`pose_distance` per radian of rotation.
+#: Metres of :func:`pose_distances` per radian of rotation.
 METRES_PER_RADIAN = 0.3
 
 
 def pose_distances(a: Tensor, poses: Tensor) -> Tensor:
-    """:func:`pose_distance` from one ``(4, 4)`` pose ``a`` to each of ``(N, 4, 4)`` ``poses``.
+    """Translation plus :data:`METRES_PER_RADIAN` per radian from ``(4, 4)`` ``a`` to each pose.
+
+    One number to rank camera poses by how far apart their views are: a 30 cm step and
+    a turn of one radian count alike. Read off ``a^-1 pose`` in float64, as
+    :func:`pose_difference`.
+
+    Args:
+        a: ``(4, 4)`` pose.
+        poses: ``(N, 4, 4)`` poses.
 
     Returns:
-        ``(N,)`` float64 distances (metres plus :data:`METRES_PER_RADIAN` per radian).
+        ``(N,)`` float64 distances.
     """
     rel = invert_pose(a.to(torch.float64)) @ poses.to(torch.float64)
-    cos = ((rel[..., :3, :3].diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1.0, 1.0)
-    return rel[..., :3, 3].norm(dim=-1) + METRES_PER_RADIAN * torch.acos(cos)
-
-
-def pose_distance(a: Tensor, b: Tensor) -> float:
-    """Translation (m) plus :data:`METRES_PER_RADIAN` per radian of rotation between poses.
-
-    One number to rank ``(4, 4)`` camera poses by how far apart their views are: a
-    30 cm step and a turn of one radian count alike.
-    """
-    return float(pose_distances(a, b[None])[0])
+    return rel[..., :3, 3].norm(dim=-1) + METRES_PER_RADIAN * rotation_angles(rel[..., :3, :3])

@@ -239,7 +239,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         reference: ``model`` (a rendered view of the map at the prediction) or
             ``keyframe`` (a keyframe's images, chosen by ``keyframe``).
         keyframe: ``newest`` or ``nearest`` (the keyframe whose mapper-optimised pose is
-            nearest the prediction, :func:`ffframework.geometry.pose_distance`; the newest
+            nearest the prediction, :func:`ffframework.geometry.pose_distances`; the newest
             among equally near ones). With ``reference=model`` it chooses the keyframe
             whose colour is warped into the rendered view.
         pyramid_iterations: Gauss-Newton iterations per pyramid level, coarsest level
@@ -396,7 +396,7 @@ class RgbdOdometryTracker(FrozenMapTracker):
         """The keyframe to compare a frame predicted at ``(4, 4)`` ``pose`` with (None: none).
 
         ``keyframe=newest``: ``state.latest_keyframe()``. ``keyframe=nearest``: the
-        keyframe of least :func:`~ffframework.geometry.pose_distance` to ``pose``, the
+        keyframe of least :func:`~ffframework.geometry.pose_distances` to ``pose``, the
         newest of equally near ones (while the system relocalises from a keyframe's
         pose, the prediction is that pose, so that keyframe is the reference).
         """

@@ -122,6 +122,8 @@ def test_pose_difference_is_translation_and_angle_of_the_relative_pose():
     assert pose_difference(a, a) == pytest.approx((0.0, 0.0), abs=1e-6)
     assert rotation_angle(turn[:3, :3].float()) == pytest.approx(0.3, abs=1e-6)
     # one number to rank poses by: 0.4 m plus 0.3 m per radian of the 0.3 rad turn
-    assert G.pose_distance(a, a @ turn) == pytest.approx(0.4 + G.METRES_PER_RADIAN * 0.3)
+    assert float(G.pose_distances(a, (a @ turn)[None])[0]) == pytest.approx(
+        0.4 + G.METRES_PER_RADIAN * 0.3
+    )
     many = torch.stack([a, a @ turn, (a @ turn).float()])
     assert G.pose_distances(a, many).tolist() == pytest.approx([0.0, 0.49, 0.49], abs=1e-6)

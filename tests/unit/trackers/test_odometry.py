@@ -459,6 +459,8 @@ def test_nearest_keyframe_is_the_one_made_where_the_camera_is(office):
     assert near.reference_keyframe(st, kf0.pose()) is st.keyframe_of_frame(5)
     st.remove_keyframe(st.keyframe_of_frame(5).id)
 
+    # which keyframe the odometry used: its reduced depth, made by the tracker's own
+    # _reduce from that keyframe's tensors on both sides (one code path: exact)
     res = near.track(office[1], st)
     assert not res.diverged, res.message
     want = near._reduce(kf0.rgb, kf0.depth, kf0.intrinsics, near.factor(kf0.hw[1]))[1]
